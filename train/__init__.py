@@ -1,0 +1,2 @@
+"""Entry points: ``python -m train.mvae``, ``train.embed``, ``train.pretrain``, ``train.transfer``,
+``train.evaluate``, ``train.export``."""
