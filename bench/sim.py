@@ -1,0 +1,426 @@
+"""Benchmark of the world batch: Newton (SolverMuJoCo, mujoco_warp backend) against C MuJoCo.
+
+Steps N worlds of one agent pair with zero actions (PD targets at the neutral pose) and reports
+world-steps per second (one world advanced by one sim step of 1/120 s), in the same run as the same
+pair composed into one C MuJoCo model (``mujoco.MjSpec.attach``) stepped by ``mujoco.rollout`` with one
+thread and with every core. Also measured: the full environment step (reward and observations
+included), two Newton half-batches in two threads and in two processes, the PD tracking error after
+1 s (against the targets, and against C MuJoCo from the same start), and where Newton's step spends
+its time (per-kernel wall time and launches per step).
+
+    python -m bench.sim --agents humanoid,humanoid --worlds 64 --seconds 5 --json out/sim.json
+    python -m bench.sim --sweep --seconds 0.5 --json out/sim_sweep.json   # every pairing, N = 1 ... 1024
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import itertools
+import json
+import multiprocessing as mp
+import os
+import sys
+import threading
+import time
+
+import numpy as np
+import torch
+
+from buddy_warp.atomic import write_text_atomic
+from buddy_warp.embodiments import EMBODIMENT_NAMES, Embodiment, get_embodiment
+from buddy_warp.errors import BuddyError, report_errors
+
+SIM_DT = 1.0 / 120.0
+SOLVER_OPTIONS = {"njmax": 400, "nconmax": 128}
+SWEEP_WORLDS = (1, 4, 16, 64, 256, 1024)
+
+
+def _newton_batch(agents: tuple[str, str], worlds: int):
+    """(model, solver, state_0, state_1, control, world) of ``worlds`` worlds at the neutral pose."""
+    import newton
+
+    from buddy_warp.world import build_pair_world
+
+    world = build_pair_world((get_embodiment(agents[0]), get_embodiment(agents[1])), worlds, "cpu")
+    model = world.model
+    s0, s1, control = model.state(), model.state(), model.control()
+    newton.eval_fk(model, model.joint_q, model.joint_qd, s0)
+    solver = newton.solvers.SolverMuJoCo(model, **SOLVER_OPTIONS)
+    return model, solver, s0, s1, control, world
+
+
+def newton_rate(agents: tuple[str, str], worlds: int, steps: int, warmup: int = 4) -> dict:
+    """World-steps/s of the bare Newton batch, and the hinge tracking error after ``steps``."""
+    import warp as wp
+
+    _, solver, s0, s1, control, world = _newton_batch(agents, worlds)
+    for _ in range(warmup):
+        solver.step(s0, s1, control, None, SIM_DT)
+        s0, s1 = s1, s0
+    start = time.perf_counter()
+    for _ in range(steps):
+        solver.step(s0, s1, control, None, SIM_DT)
+        s0, s1 = s1, s0
+    wp.synchronize()
+    elapsed = time.perf_counter() - start
+    q = wp.to_torch(s0.joint_q).view(worlds, -1)
+    target = wp.to_torch(control.joint_target_q).view(worlds, -1)
+    errors = []
+    for slot in world.agents:
+        position = torch.as_tensor(~slot.embodiment.velocity_controlled)
+        errors.append((q[:, slot.joint_coords] - target[:, slot.joint_coords]).abs()[:, position])
+    err = torch.cat(errors, dim=1)
+    return {
+        "world_steps_per_s": worlds * steps / elapsed,
+        "seconds": elapsed,
+        "tracking_error_max_rad": float(err.max()),
+        "tracking_error_mean_rad": float(err.mean()),
+        "final_joint_q": q[0].numpy().astype(np.float64),
+    }
+
+
+def _stand_graph():
+    """A demonstration of two adults standing 1.2 m apart facing each other (root edge only + hands)."""
+    from buddy_warp import skeleton
+    from buddy_warp.clip import InteractionClip
+    from buddy_warp.eig import EmbeddedGraph
+
+    frames = 600
+    rest = skeleton.rest_positions()
+    facing = rest * np.array([-1.0, -1.0, 1.0]) + np.array([1.2, 0.0, 0.0])
+    positions = np.stack([np.broadcast_to(rest, (frames, 22, 3)), np.broadcast_to(facing, (frames, 22, 3))], axis=1)
+    clip = InteractionClip(positions.astype(np.float32), 30.0, "stand")
+    j = skeleton.JOINT_INDEX
+    edges = np.array([(0, 0), (j["r_wrist"], j["r_wrist"]), (j["l_wrist"], j["l_wrist"]), (j["head"], j["head"])], np.int32)
+    return EmbeddedGraph.from_edges(clip, np.broadcast_to(edges, (frames, 4, 2)).copy())
+
+
+def env_rate(agents: tuple[str, str], worlds: int, steps: int) -> dict:
+    """Sim world-steps/s of ``InteractionEnv.step`` (physics, reward, observations, resets)."""
+    from buddy_warp.env import InteractionEnv
+
+    env = InteractionEnv(agents, _stand_graph(), worlds, "cpu", seed=0, episode_seconds=5.0)
+    env.reset()
+    zero = [torch.zeros(worlds, n) for n in env.action_dims]
+    for _ in range(2):
+        env.step(zero)
+    policy_steps = max(1, steps // env.decimation)
+    start = time.perf_counter()
+    for _ in range(policy_steps):
+        env.step(zero)
+    elapsed = time.perf_counter() - start
+    return {"world_steps_per_s": worlds * policy_steps * env.decimation / elapsed, "policy_steps_per_s": worlds * policy_steps / elapsed}
+
+
+def _step_batch(batch: list, steps: int) -> None:
+    """Advance one [solver, state_0, state_1, control] batch by ``steps`` sim steps."""
+    solver, s0, s1, control = batch
+    for _ in range(steps):
+        solver.step(s0, s1, control, None, SIM_DT)
+        s0, s1 = s1, s0
+    batch[1], batch[2] = s0, s1
+
+
+def threads_rate(agents: tuple[str, str], worlds: int, steps: int, parts: int = 2) -> dict:
+    """World-steps/s of ``parts`` batches of ``worlds / parts`` worlds stepped by ``parts`` Python
+    threads at once. Warp calls a CPU kernel through ctypes, which releases the GIL while the kernel
+    runs, so the threads could overlap except for the Python side of each launch. The batches are
+    built and warmed up (compiled) one after the other first. Measured: mujoco_warp's tiled Cholesky
+    kernel segfaults when two threads run it at once (Warp's CPU tile storage is not per thread),
+    so ``measure`` runs this in a child process and records the crash."""
+    batches = []
+    for _ in range(parts):
+        _, solver, s0, s1, control, _ = _newton_batch(agents, worlds // parts)
+        batch = [solver, s0, s1, control]
+        _step_batch(batch, 3)
+        batches.append(batch)
+    barrier = threading.Barrier(parts)
+    spans: list = [None] * parts
+
+    def work(i: int) -> None:
+        barrier.wait()
+        start = time.perf_counter()
+        _step_batch(batches[i], steps)
+        spans[i] = (start, time.perf_counter())
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(parts)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    elapsed = max(s[1] for s in spans) - min(s[0] for s in spans)
+    return {"world_steps_per_s": (worlds // parts) * parts * steps / elapsed, "parts": parts}
+
+
+def _child_entry(fn_name: str, args: tuple, queue) -> None:
+    torch.set_num_threads(1)
+    queue.put(globals()[fn_name](*args))
+
+
+def in_child_process(fn_name: str, *args) -> dict:
+    """Run ``fn_name(*args)`` of this module in a fresh process; a crash becomes {"crashed": exit code}."""
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_child_entry, args=(fn_name, args, queue))
+    proc.start()
+    proc.join()
+    if proc.exitcode != 0:
+        return {"crashed": proc.exitcode}
+    return queue.get()
+
+
+def _process_worker(agents, worlds, steps, barrier, queue):
+    torch.set_num_threads(1)
+    import warp as wp
+
+    wp.config.quiet = True
+    _, solver, s0, s1, control, _ = _newton_batch(agents, worlds)
+    for _ in range(3):
+        solver.step(s0, s1, control, None, SIM_DT)
+        s0, s1 = s1, s0
+    barrier.wait()
+    start = time.time()
+    for _ in range(steps):
+        solver.step(s0, s1, control, None, SIM_DT)
+        s0, s1 = s1, s0
+    queue.put((start, time.time()))
+
+
+def processes_rate(agents: tuple[str, str], worlds: int, steps: int, parts: int = 2) -> dict:
+    """World-steps/s of ``parts`` processes, each stepping its own share of the worlds."""
+    ctx = mp.get_context("spawn")
+    barrier, queue = ctx.Barrier(parts), ctx.Queue()
+    procs = [ctx.Process(target=_process_worker, args=(agents, worlds // parts, steps, barrier, queue)) for _ in range(parts)]
+    for p in procs:
+        p.start()
+    spans = [queue.get() for _ in procs]
+    for p in procs:
+        p.join()
+    elapsed = max(s[1] for s in spans) - min(s[0] for s in spans)
+    return {"world_steps_per_s": (worlds // parts) * parts * steps / elapsed, "parts": parts}
+
+
+# ----------------------------------------------------------------------------- C MuJoCo
+
+
+def mujoco_pair_model(embodiments: tuple[Embodiment, Embodiment]):
+    """The pair as one C MuJoCo model: both MJCFs attached to a world with a floor, dt = SIM_DT.
+
+    Returns (model, initial qpos [nq], ctrl [nu]): the neutral poses (agent 1 two metres ahead,
+    as in the Newton template) and the neutral PD targets.
+    """
+    import mujoco
+
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.0, 0.0, 1.0])
+    children = [mujoco.MjSpec.from_string(e.mjcf_text()) for e in embodiments]
+    spec.option.timestep = children[0].option.timestep  # no attach conflict; SIM_DT is set on the model
+    spec.option.integrator = children[0].option.integrator
+    for i, child in enumerate(children):
+        frame = spec.worldbody.add_frame(pos=[2.0 * i, 0.0, 0.0])
+        spec.attach(child, frame=frame, prefix=f"agent{i}_")
+    model = spec.compile()
+    model.opt.timestep = SIM_DT
+    qpos = []
+    for i, emb in enumerate(embodiments):
+        q = np.asarray(emb.neutral_joint_q, dtype=np.float64).copy()
+        q[0] += 2.0 * i
+        qpos.append(np.concatenate([q[:3], q[6:7], q[3:6], q[7:]]))  # xyzw -> MuJoCo's wxyz
+    ctrl = np.concatenate([np.asarray(e.action_offset, dtype=np.float64) for e in embodiments])
+    return model, np.concatenate(qpos), ctrl
+
+
+def mujoco_c_rate(agents: tuple[str, str], worlds: int, steps: int, threads: int) -> dict:
+    """World-steps/s of ``mujoco.rollout`` of ``worlds`` copies for ``steps`` steps on ``threads`` threads."""
+    import mujoco
+    from mujoco import rollout
+
+    model, qpos, ctrl = mujoco_pair_model((get_embodiment(agents[0]), get_embodiment(agents[1])))
+    data = mujoco.MjData(model)
+    data.qpos[:] = qpos
+    data.ctrl[:] = ctrl
+    mujoco.mj_forward(model, data)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data, state, spec)
+    initial = np.tile(state, (worlds, 1))
+    control = np.tile(ctrl, (worlds, steps, 1))
+    datas = [mujoco.MjData(model) for _ in range(threads)]
+    rollout.rollout(model, datas, initial[:1], control[:1, :2], nstep=2)  # warm-up
+    start = time.perf_counter()
+    out_state, _ = rollout.rollout(model, datas, initial, control, nstep=steps)
+    elapsed = time.perf_counter() - start
+    final = out_state[0, -1, 1 : 1 + model.nq]  # FULLPHYSICS: time, then qpos
+    return {"world_steps_per_s": worlds * steps / elapsed, "threads": threads, "final_qpos": final}
+
+
+def _newton_coords_from_qpos(qpos: np.ndarray, embodiments: tuple[Embodiment, Embodiment]) -> np.ndarray:
+    """C MuJoCo qpos of the pair -> Newton joint coordinates (quaternions wxyz -> xyzw)."""
+    out, start = [], 0
+    for emb in embodiments:
+        q = qpos[start : start + emb.coord_count]
+        out.append(np.concatenate([q[:3], q[4:7], q[3:4], q[7:]]))
+        start += emb.coord_count
+    return np.concatenate(out)
+
+
+# ----------------------------------------------------------------------------- profile
+
+
+def kernel_profile(agents: tuple[str, str], worlds: int, steps: int = 10, top: int = 12) -> dict:
+    """Where one Newton step's time goes: wall time and launches per step of each kernel (Warp CPU
+    launches run synchronously, so timing the launch call times the kernel plus its launch cost)."""
+    import warp as wp
+
+    _, solver, s0, s1, control, _ = _newton_batch(agents, worlds)
+    for _ in range(3):
+        solver.step(s0, s1, control, None, SIM_DT)
+        s0, s1 = s1, s0
+    stats: dict[str, list] = collections.defaultdict(lambda: [0, 0.0])
+    originals = {name: getattr(wp, name) for name in ("launch", "launch_tiled") if hasattr(wp, name)}
+
+    def timed(fn):
+        def launch(kernel, *args, **kwargs):
+            t = time.perf_counter()
+            result = fn(kernel, *args, **kwargs)
+            entry = stats[getattr(kernel, "key", str(kernel))]
+            entry[0] += 1
+            entry[1] += time.perf_counter() - t
+            return result
+
+        return launch
+
+    try:
+        for name, fn in originals.items():
+            setattr(wp, name, timed(fn))
+        start = time.perf_counter()
+        for _ in range(steps):
+            solver.step(s0, s1, control, None, SIM_DT)
+            s0, s1 = s1, s0
+        elapsed = time.perf_counter() - start
+    finally:
+        for name, fn in originals.items():
+            setattr(wp, name, fn)
+    launched = sum(v[1] for v in stats.values())
+    ranked = sorted(stats.items(), key=lambda kv: -kv[1][1])[:top]
+    return {
+        "ms_per_step": 1e3 * elapsed / steps,
+        "launches_per_step": sum(v[0] for v in stats.values()) / steps,
+        "ms_in_launches_per_step": 1e3 * launched / steps,
+        "top_kernels": [
+            {"kernel": k.split("__locals__")[0], "ms_per_step": 1e3 * t / steps, "launches_per_step": n / steps}
+            for k, (n, t) in ranked
+        ],
+    }
+
+
+# ----------------------------------------------------------------------------- the run
+
+
+def measure(agents: tuple[str, str], worlds: int, seconds: float, full: bool) -> dict:
+    """One row: Newton and C MuJoCo on ``worlds`` worlds for ``seconds`` of simulated time."""
+    steps = max(2, int(round(seconds / SIM_DT)))
+    embodiments = (get_embodiment(agents[0]), get_embodiment(agents[1]))
+    newton_result = newton_rate(agents, worlds, steps)
+    c1 = mujoco_c_rate(agents, worlds, steps, threads=1)
+    cores = os.cpu_count() or 1
+    cn = mujoco_c_rate(agents, worlds, steps, threads=cores) if cores > 1 else c1
+    best_c = max(c1["world_steps_per_s"], cn["world_steps_per_s"])
+    row = {
+        "agents": list(agents),
+        "worlds": worlds,
+        "sim_steps": steps,
+        "world_steps_per_s": newton_result["world_steps_per_s"],
+        "tracking_error_max_rad": newton_result["tracking_error_max_rad"],
+        "tracking_error_mean_rad": newton_result["tracking_error_mean_rad"],
+        "baseline": {
+            "mujoco_c_world_steps_per_s": best_c,
+            "mujoco_c_1_thread_world_steps_per_s": c1["world_steps_per_s"],
+            f"mujoco_c_{cores}_threads_world_steps_per_s": cn["world_steps_per_s"],
+        },
+        "ratio_newton_to_mujoco_c": newton_result["world_steps_per_s"] / best_c,
+    }
+    if full:
+        # Same start, same targets, same dt: how far Newton's joint angles end from C MuJoCo's.
+        c_coords = _newton_coords_from_qpos(c1["final_qpos"], embodiments)
+        n_coords = newton_result["final_joint_q"]
+        hinge = np.concatenate(
+            [
+                (np.arange(e.action_dim) + s + 7)[~e.velocity_controlled]  # position-driven joints only
+                for s, e in zip((0, embodiments[0].coord_count), embodiments)
+            ]
+        )
+        row["hinge_difference_to_mujoco_c_max_rad"] = float(np.abs(c_coords[hinge] - n_coords[hinge]).max())
+        row["env_step"] = env_rate(agents, worlds, steps)
+        if cores > 1 and worlds >= 2:
+            row["two_threads"] = in_child_process("threads_rate", agents, worlds, steps)
+            row["two_processes"] = processes_rate(agents, worlds, steps)
+        row["profile"] = kernel_profile(agents, worlds)
+    return row
+
+
+def print_table(rows: list[dict]) -> None:
+    print(f"{'agents':<20} {'N':>5} {'Newton ws/s':>12} {'MuJoCo C ws/s':>14} {'ratio':>6} {'track err':>10}")
+    for r in rows:
+        print(
+            f"{','.join(r['agents']):<20} {r['worlds']:>5} {r['world_steps_per_s']:>12.0f} "
+            f"{r['baseline']['mujoco_c_world_steps_per_s']:>14.0f} {r['ratio_newton_to_mujoco_c']:>6.2f} "
+            f"{r['tracking_error_max_rad']:>10.4f}"
+        )
+        for key in ("env_step", "two_threads", "two_processes"):
+            if key in r and "crashed" in r[key]:
+                print(f"    {key:<14} crashed (exit code {r[key]['crashed']})")
+            elif key in r:
+                print(f"    {key:<14} {r[key]['world_steps_per_s']:>10.0f} world-steps/s")
+        if "hinge_difference_to_mujoco_c_max_rad" in r:
+            print(f"    hinge difference to C MuJoCo after {r['sim_steps']} steps: {r['hinge_difference_to_mujoco_c_max_rad']:.4f} rad")
+        if "profile" in r:
+            p = r["profile"]
+            print(f"    profile: {p['ms_per_step']:.1f} ms/step, {p['launches_per_step']:.0f} launches/step, {p['ms_in_launches_per_step']:.1f} ms in launches")
+            for k in p["top_kernels"]:
+                print(f"      {k['ms_per_step']:7.2f} ms  {k['launches_per_step']:5.1f}x  {k['kernel']}")
+
+
+def parse_agents(text: str) -> tuple[str, str]:
+    names = tuple(n.strip() for n in text.split(","))
+    if len(names) != 2:
+        raise BuddyError(f"--agents needs two embodiment names separated by a comma, got {text!r}")
+    for n in names:
+        get_embodiment(n)
+    return names  # type: ignore[return-value]
+
+
+@report_errors
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--agents", default="humanoid,humanoid", help="two embodiments, e.g. humanoid,stretch")
+    parser.add_argument("--worlds", type=int, default=64, help="number of worlds")
+    parser.add_argument("--seconds", type=float, default=1.0, help="simulated seconds per measurement")
+    parser.add_argument("--sweep", action="store_true", help=f"every pairing and N in {SWEEP_WORLDS} (no extras)")
+    parser.add_argument("--max-worlds", type=int, default=max(SWEEP_WORLDS), help="largest N of the sweep")
+    parser.add_argument("--json", default=None, help="write the results here (atomically)")
+    args = parser.parse_args(argv)
+    if args.worlds < 1 or args.seconds <= 0:
+        raise BuddyError(f"--worlds must be >= 1 and --seconds > 0, got {args.worlds} and {args.seconds}")
+    torch.set_num_threads(1)
+    import warp as wp
+
+    wp.config.quiet = True
+    from tqdm import tqdm
+
+    if args.sweep:
+        pairs = list(itertools.combinations_with_replacement(EMBODIMENT_NAMES, 2))
+        jobs = [(p, n, False) for p in pairs for n in SWEEP_WORLDS if n <= args.max_worlds]
+    else:
+        jobs = [(parse_agents(args.agents), args.worlds, True)]
+    rows = [measure(agents, n, args.seconds, full) for agents, n, full in tqdm(jobs, desc="bench.sim", file=sys.stderr)]
+    print_table(rows)
+    if args.json:
+        report = {"sim_dt": SIM_DT, "cpu_count": os.cpu_count(), "rows": rows}
+        write_text_atomic(args.json, json.dumps(report, indent=2, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

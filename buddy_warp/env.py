@@ -1,0 +1,609 @@
+"""The interaction environment: N Newton worlds, each a pair of agents imitating one demonstration.
+
+Every world holds two agents (any two embodiments) on a ground plane, PD position control, simulated
+by SolverMuJoCo (the mujoco_warp backend: the one Newton solver measured to track hinge and
+ball-joint PD targets) at ``sim_dt`` = 1/120 s with the policy at 60 Hz (``decimation`` 2). The reward is the
+interaction-consistency reward of ``kernels.rewards`` computed on ``state.body_q`` through the vertex
+correspondence, plus the root-height, tilt and torque regularisers.
+
+Episodes: each world starts at a random frame of the demonstration, both agents placed where their
+demonstrator's pelvis is (xy), facing the demonstrator's heading, in their neutral pose plus noise. An
+episode ends by termination (an agent's root below its fall height, or a non-finite value in the
+world's state: that world is reset, never an exception) or by time-out (``episode_seconds`` or the
+rest of the clip, whichever is shorter). Done worlds are reset inside ``step``; the observation
+returned is the first of the new episode.
+
+All state stays in Warp/torch arrays on the env's device; the step loop makes no host copies (views
+through ``wp.to_torch``; resets are masked on the device).
+
+Besides ``reset()`` / ``step(actions)``: ``reset(mask)`` resets some worlds, ``reset_to(frame, joint_q)``
+starts every world at one frame (optionally in given coordinates), ``step_targets(joint_q)`` steps
+with PD targets given as joint coordinates, and ``play_trajectories`` plays a joint trajectory per
+agent (the IK-retargeting baseline) through the physics and returns its per-step interaction reward.
+
+Observation of agent a (all in its heading frame: the yaw of its root, z up):
+  root height (1), root rotation as its body x and z axes (6), root linear and angular velocity (6),
+  joint positions relative to neutral (action_dim; 0 for velocity-driven wheels), joint velocities
+  (action_dim), partner root position (3), partner heading (cos, sin) (2), partner root velocity (3),
+  the reference EIG features at ``future_frames`` ahead (len(future_frames) * k * 6: the relative
+  vector and the midpoint relative to own root xy, divided by L_ref), the agents' own current EIG
+  features the same way divided by L_sim (k * 6), and the fraction of the episode left (1).
+The critic observes both agents' observations concatenated.
+
+Reward normalisers: L_sim of a world is the mean of its two embodiments' morphology lengths; L_ref the
+mean of the two demonstrators' (``retarget.human_morphology_length``: the rest pelvis height scaled
+by their bone lengths, the human counterpart of a body's L).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import newton
+import numpy as np
+import torch
+import warp as wp
+
+from buddy_warp.correspondence import correspond
+from buddy_warp.eig import EmbeddedGraph
+from buddy_warp.embodiments import ROOT_COORDS, Embodiment, get_embodiment
+from buddy_warp.errors import BuddyError
+from buddy_warp.retarget import human_morphology_length
+from buddy_warp.skeleton import JOINT_INDEX, NUM_JOINTS
+from buddy_warp.world import AgentSlot, PairWorld, build_pair_world
+from kernels.interaction_graph import embedded_graph_features_from_body_q
+from kernels.rewards import FusedInteractionReward, RewardWeights, root_regularisers, torque_penalty
+
+Obs = dict  # {"agent": [Tensor [W, obs_dims[0]], Tensor [W, obs_dims[1]]], "critic": Tensor [W, critic_obs_dim]}
+
+
+@dataclass(frozen=True)
+class RegulariserWeights:
+    """Weights of the regularising rewards added to the interaction reward.
+
+    reward = w_ic * r_ic + w_height * exp(-(dh / height_scale)^2) + w_tilt * exp(-tilt / tilt_scale)
+             - w_torque * torque, each regulariser averaged over the two agents; dh is the root height
+    error relative to the agent's height, tilt = 1 - up_z of the root.
+    """
+
+    w_ic: float = 1.0
+    w_height: float = 0.1
+    w_tilt: float = 0.1
+    w_torque: float = 0.05
+    height_scale: float = 0.15
+    tilt_scale: float = 0.2
+
+
+@dataclass(frozen=True)
+class ResetNoise:
+    """Noise of the per-world reset: joint coordinates (rad or m, uniform +-), root yaw (rad), root xy (m)."""
+
+    joint: float = 0.05
+    yaw: float = 0.1
+    xy: float = 0.03
+
+
+# ----------------------------------------------------------------------------- quaternions (xyzw)
+
+
+def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Hamilton product of quaternions [..., 4] (x, y, z, w)."""
+    ax, ay, az, aw = a.unbind(-1)
+    bx, by, bz, bw = b.unbind(-1)
+    return torch.stack(
+        (
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ),
+        dim=-1,
+    )
+
+
+def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotate vectors v [..., 3] by unit quaternions q [..., 4]."""
+    u, w = q[..., :3], q[..., 3:]
+    t = 2.0 * torch.cross(u, v, dim=-1)
+    return v + w * t + torch.cross(u, t, dim=-1)
+
+
+def yaw_quat(yaw: torch.Tensor) -> torch.Tensor:
+    """Rotations about z by ``yaw`` [...] -> quaternions [..., 4]."""
+    half = 0.5 * yaw
+    zero = torch.zeros_like(half)
+    return torch.stack((zero, zero, torch.sin(half), torch.cos(half)), dim=-1)
+
+
+def yaw_of(q: torch.Tensor) -> torch.Tensor:
+    """Heading angle of the body x axis of rotations q [..., 4] -> [...]."""
+    x_axis = quat_rotate(q, torch.tensor([1.0, 0.0, 0.0], dtype=q.dtype, device=q.device).expand(q.shape[:-1] + (3,)))
+    return torch.atan2(x_axis[..., 1], x_axis[..., 0])
+
+
+def rotate_z(v: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
+    """Rotate vectors v [..., 3] about z by the angle whose cos/sin broadcast against v[..., 0]."""
+    x, y = v[..., 0], v[..., 1]
+    return torch.stack((cos * x - sin * y, sin * x + cos * y, v[..., 2]), dim=-1)
+
+
+def demonstrator_heading(positions: np.ndarray) -> np.ndarray:
+    """Heading angle [T, 2] of each demonstrator from the hips: forward = (left hip - right hip) x up."""
+    left = positions[:, :, JOINT_INDEX["l_hip"]] - positions[:, :, JOINT_INDEX["r_hip"]]
+    return np.arctan2(-left[..., 0], left[..., 1])  # (lx, ly, 0) x (0, 0, 1) = (ly, -lx, 0)
+
+
+# ----------------------------------------------------------------------------- the environment
+
+
+class InteractionEnv:
+    """N worlds of two agents imitating one embedded interaction graph (see the module docstring)."""
+
+    def __init__(
+        self,
+        agents: tuple[str, str] = ("stretch", "stretch"),
+        eig: EmbeddedGraph | None = None,
+        num_worlds: int = 16,
+        device: str = "cpu",
+        seed: int = 0,
+        episode_seconds: float = 5.0,
+        sim_dt: float = 1.0 / 120.0,
+        decimation: int = 2,
+        future_frames: tuple[int, ...] = (0, 3, 6, 10),
+        reward_weights: RewardWeights = RewardWeights(),
+        regulariser_weights: RegulariserWeights = RegulariserWeights(),
+        reset_noise: ResetNoise = ResetNoise(),
+        solver_options: dict | None = None,
+    ) -> None:
+        if eig is None:
+            raise BuddyError("InteractionEnv needs an embedded interaction graph (eig=EmbeddedGraph)")
+        if len(agents) != 2:
+            raise BuddyError(f"agents must name two embodiments, got {agents!r}")
+        if episode_seconds <= 0:
+            raise BuddyError(f"episode_seconds must be positive, got {episode_seconds}")
+        self.device = str(device)
+        self.num_worlds = int(num_worlds)
+        self.sim_dt = float(sim_dt)
+        self.decimation = int(decimation)
+        self.policy_dt = self.sim_dt * self.decimation
+        self.eig = eig
+        self.future_frames = tuple(int(f) for f in future_frames)
+        self.regulariser_weights = regulariser_weights
+        self.reset_noise = reset_noise
+        self._generator = torch.Generator(device=self.device).manual_seed(int(seed))
+
+        self.embodiments: tuple[Embodiment, Embodiment] = (get_embodiment(agents[0]), get_embodiment(agents[1]))
+        self.agent_names = tuple(agents)
+        self.world: PairWorld = build_pair_world(self.embodiments, self.num_worlds, self.device)
+        self.model = self.world.model
+        self.slots: tuple[AgentSlot, AgentSlot] = self.world.agents
+        self.state_0 = self.model.state()
+        self.state_1 = self.model.state()
+        self.control = self.model.control()
+        newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state_0)
+        options = {"njmax": 400, "nconmax": 128}
+        options.update(solver_options or {})
+        self.solver = newton.solvers.SolverMuJoCo(self.model, **options)
+
+        W, dev = self.num_worlds, self.device
+        self._setup_views()
+        self._setup_reference()
+        self._setup_reward(reward_weights)
+
+        self.episode_steps = max(1, int(round(episode_seconds / self.policy_dt)))
+        self._frames_per_step = self.eig.fps * self.policy_dt
+        self.start_frame = torch.zeros(W, dtype=torch.int64, device=dev)
+        self.episode_length = torch.full((W,), self.episode_steps, dtype=torch.int64, device=dev)
+        self.steps = torch.zeros(W, dtype=torch.int64, device=dev)
+        self.frame = torch.zeros(W, dtype=torch.int32, device=dev)  # advanced in place: the reward kernel holds it
+
+        self.obs_dims = (self._agent_obs_dim(0), self._agent_obs_dim(1))
+        self.action_dims = (self.slots[0].action_dim, self.slots[1].action_dim)
+        self.critic_obs_dim = self.obs_dims[0] + self.obs_dims[1]
+
+    # ------------------------------------------------------------------ setup
+
+    def _tensor(self, x: np.ndarray | list, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        return torch.as_tensor(np.array(x), dtype=dtype, device=self.device)  # a copy: sources may be read-only
+
+    def _setup_views(self) -> None:
+        W, w = self.num_worlds, self.world
+        self._views = {}
+        for name in ("state_0", "state_1"):
+            s = getattr(self, name)
+            self._views[name] = (
+                wp.to_torch(s.body_q).view(W, w.bodies_per_world, 7),
+                wp.to_torch(s.body_qd).view(W, w.bodies_per_world, 6),
+                wp.to_torch(s.joint_q).view(W, w.coords_per_world),
+                wp.to_torch(s.joint_qd).view(W, w.dofs_per_world),
+            )
+        self.target_q = wp.to_torch(self.control.joint_target_q).view(W, w.coords_per_world)
+        self.target_qd = wp.to_torch(self.control.joint_target_qd).view(W, w.dofs_per_world)
+        self._per_agent = []
+        for slot in self.slots:
+            emb = slot.embodiment
+            joints = emb.actuated_joints
+            self._per_agent.append(
+                {
+                    "neutral_q": self._tensor(emb.neutral_joint_q),  # [coord_count], root at the origin
+                    "position": self._tensor(~emb.velocity_controlled),  # [A] 1 where the target is a position
+                    "velocity": self._tensor(emb.velocity_controlled),  # [A] 1 where it is a velocity
+                    "offset": self._tensor(emb.action_offset),
+                    "scale": self._tensor(emb.action_scale_array),
+                    "ke": self._tensor([j.kp for j in joints]),
+                    "kd": self._tensor([j.kd for j in joints]),
+                    "effort": self._tensor([j.effort_limit for j in joints]),
+                    "lower": self._tensor([j.lower for j in joints]),
+                    "upper": self._tensor([j.upper for j in joints]),
+                    "height": emb.neutral_root_height,
+                    "fall_height": float(emb.fall_height),
+                    "length": float(emb.morphology_length),
+                }
+            )
+        self._effort_limit = torch.cat([p["effort"] for p in self._per_agent])
+        self._torque = torch.zeros(W, self._effort_limit.shape[0], device=self.device)
+        self._fk_mask = torch.zeros(2 * W, dtype=torch.bool, device=self.device)
+        self._solver_mask = torch.zeros(W + 1, dtype=torch.bool, device=self.device)
+        self._fk_mask_wp = wp.from_torch(self._fk_mask, dtype=wp.bool)
+        self._solver_mask_wp = wp.from_torch(self._solver_mask, dtype=wp.bool)
+
+    def _setup_reference(self) -> None:
+        positions = self.eig.clip.positions.astype(np.float64)  # [T, 2, 22, 3]
+        self.num_frames = self.eig.num_frames
+        self.ref_positions = self._tensor(positions)
+        self.ref_heading = self._tensor(demonstrator_heading(positions))  # [T, 2]
+        self.ref_features = self._tensor(self.eig.features)  # [T, k, 6]
+        self.ref_edge_index = self._tensor(self.eig.edge_index, torch.int32)  # [T, k, 2]
+        human_length = 0.5 * (human_morphology_length(positions[:, 0]) + human_morphology_length(positions[:, 1]))
+        if not human_length > 0:
+            raise BuddyError(f"{self.eig.clip.source}: the demonstrators' morphology length is not positive ({human_length})")
+        self.L_ref = torch.full((self.num_worlds,), human_length, device=self.device)
+        self._future = self._tensor(self.future_frames, torch.int64)
+
+    def _vertex_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """Global body [W, 2, 22] and local offset [W, 2, 22, 3] of every SMPL graph vertex of each agent."""
+        W, B = self.num_worlds, self.world.bodies_per_world
+        body = np.zeros((2, NUM_JOINTS), dtype=np.int32)
+        offset = np.zeros((2, NUM_JOINTS, 3), dtype=np.float32)
+        for a, slot in enumerate(self.slots):
+            corr = correspond(slot.embodiment)
+            body[a] = slot.body_offset + np.asarray(corr.body_index, dtype=np.int32)
+            offset[a] = corr.offset
+        world_base = (np.arange(W, dtype=np.int32) * B)[:, None, None]
+        return body[None] + world_base, np.broadcast_to(offset, (W, 2, NUM_JOINTS, 3)).copy()
+
+    def _setup_reward(self, weights: RewardWeights) -> None:
+        W = self.num_worlds
+        vertex_body, vertex_offset = self._vertex_table()
+        self.vertex_body = self._tensor(vertex_body, torch.int32)
+        self.vertex_offset = self._tensor(vertex_offset)
+        lengths = [p["length"] for p in self._per_agent]
+        self.L_sim = torch.full((W,), 0.5 * (lengths[0] + lengths[1]), device=self.device)
+        self.reward_weights = weights
+        self._reward = FusedInteractionReward(
+            self.vertex_body, self.vertex_offset, self.ref_edge_index, self.ref_features, self.L_sim, self.L_ref, weights
+        )
+        base = torch.arange(W, dtype=torch.int32, device=self.device) * self.world.bodies_per_world
+        self.root_body = torch.stack([base + slot.root_body for slot in self.slots], dim=1).contiguous()  # [W, 2]
+        self.target_height = torch.tensor(
+            [[p["height"] for p in self._per_agent]] * W, dtype=torch.float32, device=self.device
+        )
+        self._regs = torch.zeros(W, 2, 2, device=self.device)
+        self._torque_pen = torch.zeros(W, device=self.device)
+        k = self.eig.num_edges
+        self._sim_features = torch.zeros(W, k, 6, device=self.device)
+
+    def _agent_obs_dim(self, a: int) -> int:
+        k = self.eig.num_edges
+        return 1 + 6 + 6 + 2 * self.slots[a].action_dim + 8 + len(self.future_frames) * k * 6 + k * 6 + 1
+
+    # ------------------------------------------------------------------ views of the current state
+
+    @property
+    def body_q(self) -> torch.Tensor:
+        """[W, bodies_per_world, 7] view of the current ``state.body_q`` (position, quaternion xyzw)."""
+        return self._views["state_0"][0]
+
+    @property
+    def joint_q(self) -> torch.Tensor:
+        """[W, coords_per_world] view of the current ``state.joint_q``."""
+        return self._views["state_0"][2]
+
+    @property
+    def joint_qd(self) -> torch.Tensor:
+        """[W, dofs_per_world] view of the current ``state.joint_qd``."""
+        return self._views["state_0"][3]
+
+    def agent_joint_q(self, a: int) -> torch.Tensor:
+        """[W, coords of agent a] view of agent a's joint coordinates (free root first)."""
+        slot = self.slots[a]
+        return self.joint_q[:, slot.coord_offset : slot.coord_offset + slot.coord_count]
+
+    def position_driven(self, a: int) -> torch.Tensor:
+        """[action_dims[a]] float: 1 where agent a's dof tracks a position target, 0 for a wheel."""
+        return self._per_agent[a]["position"]
+
+    def neutral_joint_q(self, a: int) -> torch.Tensor:
+        """[coords of agent a] agent a's neutral coordinates (root at the origin facing +X)."""
+        return self._per_agent[a]["neutral_q"]
+
+    # ------------------------------------------------------------------ reset
+
+    def reset(self, mask: torch.Tensor | None = None) -> Obs:
+        """Reset the worlds where ``mask`` [W] bool is true (all if None) to a random start frame; the
+        others keep their state. Returns the observation of every world."""
+        if mask is None:
+            mask = torch.ones(self.num_worlds, dtype=torch.bool, device=self.device)
+        self._reset_worlds(mask.to(self.device, torch.bool))
+        return self._observe()
+
+    def reset_to(self, frame: int, joint_q: tuple[torch.Tensor, torch.Tensor] | None = None, noise: bool = False) -> Obs:
+        """Reset every world at demonstration frame ``frame``; ``joint_q`` (agent 0 [coords_0], agent 1
+        [coords_1], free root included) replaces the aligned neutral pose when given."""
+        if not 0 <= frame < self.num_frames - 1:
+            raise BuddyError(f"start frame must lie in [0, {self.num_frames - 2}], got {frame}")
+        mask = torch.ones(self.num_worlds, dtype=torch.bool, device=self.device)
+        start = torch.full((self.num_worlds,), int(frame), dtype=torch.int64, device=self.device)
+        self._reset_worlds(mask, start, joint_q, noise)
+        return self._observe()
+
+    def _uniform(self, shape: tuple[int, ...], scale: float) -> torch.Tensor:
+        return (torch.rand(shape, generator=self._generator, device=self.device) * 2.0 - 1.0) * scale
+
+    def _reset_worlds(
+        self,
+        mask: torch.Tensor,
+        start: torch.Tensor | None = None,
+        joint_q: tuple[torch.Tensor, torch.Tensor] | None = None,
+        noise: bool = True,
+    ) -> None:
+        """Reset the worlds where ``mask`` [W] is true (on the device, no host round trip)."""
+        W = self.num_worlds
+        last = self.num_frames - 1
+        if start is None:
+            span = max(1, last - int(round(self.episode_steps * self._frames_per_step)))
+            start = torch.randint(0, span, (W,), generator=self._generator, device=self.device)
+        steps_left = torch.floor((last - start).to(torch.float32) / self._frames_per_step).to(torch.int64)
+        self.start_frame = torch.where(mask, start, self.start_frame)
+        self.episode_length = torch.where(mask, steps_left.clamp(1, self.episode_steps), self.episode_length)
+        self.steps.masked_fill_(mask, 0)
+        self.frame.copy_(torch.where(mask, start.to(torch.int32), self.frame))
+
+        body_q, body_qd, q, qd = self._views["state_0"]
+        noise_scale = self.reset_noise if noise else ResetNoise(0.0, 0.0, 0.0)
+        for a, slot in enumerate(self.slots):
+            p = self._per_agent[a]
+            c0, c1 = slot.coord_offset, slot.coord_offset + slot.coord_count
+            if joint_q is not None:
+                new_q = joint_q[a].to(self.device, torch.float32).expand(W, -1).clone()
+            else:
+                new_q = p["neutral_q"].expand(W, -1).clone()
+                pelvis = self.ref_positions[start, a, JOINT_INDEX["pelvis"]]  # [W, 3]
+                yaw = self.ref_heading[start, a] + self._uniform((W,), noise_scale.yaw)
+                new_q[:, 0:2] = pelvis[:, :2] + self._uniform((W, 2), noise_scale.xy)
+                new_q[:, 3:7] = quat_mul(yaw_quat(yaw), new_q[:, 3:7])
+            if noise_scale.joint > 0:
+                jitter = self._uniform((W, slot.action_dim), noise_scale.joint) * p["position"]
+                new_q[:, ROOT_COORDS:] = torch.clamp(new_q[:, ROOT_COORDS:] + jitter, p["lower"], p["upper"])
+            q[:, c0:c1] = torch.where(mask[:, None], new_q, q[:, c0:c1])
+            qd[:, slot.dof_offset : slot.dof_offset + slot.dof_count].masked_fill_(mask[:, None], 0.0)
+        # a fresh episode starts from zero action: targets at the neutral pose, wheels still
+        self._apply_actions([torch.zeros(W, n, device=self.device) for n in self.action_dims], mask)
+        self._fk_mask.copy_(mask.repeat_interleave(2))
+        self._solver_mask[:W].copy_(mask)
+        newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._fk_mask_wp)
+        body_qd.masked_fill_(mask[:, None, None], 0.0)
+        self.solver.reset(self.state_0, world_mask=self._solver_mask_wp, flags=0)
+
+    # ------------------------------------------------------------------ stepping
+
+    def _apply_actions(self, actions: list[torch.Tensor], mask: torch.Tensor | None = None) -> None:
+        """Map actions in [-1, 1] (agent a: [W, action_dims[a]]) to PD targets (only where ``mask`` [W])."""
+        for a, slot in enumerate(self.slots):
+            p = self._per_agent[a]
+            act = actions[a].to(self.device, torch.float32).clamp(-1.0, 1.0) * p["scale"]
+            target_q = p["offset"] + act * p["position"]
+            target_qd = act * p["velocity"]
+            if mask is None:
+                self.target_q[:, slot.joint_coords] = target_q
+                self.target_qd[:, slot.joint_dofs] = target_qd
+            else:
+                self.target_q[:, slot.joint_coords] = torch.where(mask[:, None], target_q, self.target_q[:, slot.joint_coords])
+                self.target_qd[:, slot.joint_dofs] = torch.where(mask[:, None], target_qd, self.target_qd[:, slot.joint_dofs])
+
+    def _apply_joint_targets(self, targets: list[torch.Tensor]) -> None:
+        """Set PD targets from full joint coordinates (agent a: [W, coords_a], free root ignored). A
+        velocity-driven dof (a wheel) gets the speed that reaches its target angle within one policy
+        step, limited to its full-action speed."""
+        for a, slot in enumerate(self.slots):
+            p = self._per_agent[a]
+            joints = targets[a][:, ROOT_COORDS:].to(self.device, torch.float32)
+            self.target_q[:, slot.joint_coords] = joints
+            speed = (joints - self.joint_q[:, slot.joint_coords]) / self.policy_dt
+            self.target_qd[:, slot.joint_dofs] = torch.clamp(speed, -p["scale"], p["scale"]) * p["velocity"]
+
+    def step(self, actions: list[torch.Tensor]) -> tuple[Obs, torch.Tensor, torch.Tensor, dict]:
+        """Advance every world one policy step (``decimation`` sim steps).
+
+        actions: [Tensor [W, action_dims[0]], Tensor [W, action_dims[1]]] in [-1, 1] ->
+        (obs, reward [W], done [W] bool (terminated or timed out), info) with info "time_out" [W] bool,
+        "terminated" [W] bool, "r_ic" [W], "d_l", "d_ed", "d_cp", "d_far" [W], "height_error" [W, 2],
+        "tilt" [W, 2], "torque" [W], "frame" [W] (the reference frame the reward used).
+        """
+        self._apply_actions(actions)
+        return self._advance()
+
+    def step_targets(self, targets: list[torch.Tensor]) -> tuple[Obs, torch.Tensor, torch.Tensor, dict]:
+        """Like ``step`` but with PD targets given as full joint coordinates per agent, [W, coords_a]
+        (the free root part is ignored): plays a kinematic trajectory through the physics."""
+        self._apply_joint_targets(targets)
+        return self._advance()
+
+    def _frame_after(self, steps: torch.Tensor) -> torch.Tensor:
+        """Reference frame [W] int32 of each world after ``steps`` [W] policy steps of its episode."""
+        frame = self.start_frame + torch.floor(steps * self._frames_per_step + 1e-6).to(torch.int64)
+        return frame.clamp_max(self.num_frames - 1).to(torch.int32)
+
+    def _advance(self) -> tuple[Obs, torch.Tensor, torch.Tensor, dict]:
+        for _ in range(self.decimation):
+            self.solver.step(self.state_0, self.state_1, self.control, None, self.sim_dt)
+            self.state_0, self.state_1 = self.state_1, self.state_0
+            self._views["state_0"], self._views["state_1"] = self._views["state_1"], self._views["state_0"]
+        self.steps += 1
+        self.frame.copy_(self._frame_after(self.steps))
+
+        body_q, body_qd, q, qd = self._views["state_0"]
+        finite = (
+            torch.isfinite(body_q).flatten(1).all(1)
+            & torch.isfinite(body_qd).flatten(1).all(1)
+            & torch.isfinite(q).all(1)
+            & torch.isfinite(qd).all(1)
+        )
+        # a diverged world is reset below; zero it first so no kernel reads NaN
+        for view in (body_q, body_qd, q, qd):
+            view.nan_to_num_(0.0, 0.0, 0.0)
+
+        r_ic, terms = self._reward(self.state_0.body_q, self.frame)
+        r_ic, terms = r_ic.clone(), terms.clone()
+        root_regularisers(self.state_0.body_q, self.root_body, self.target_height, out=self._regs)
+        self._compute_torque()
+        torque_penalty(self._torque, self._effort_limit, out=self._torque_pen)
+        height_error, tilt = self._regs[..., 0].clone(), self._regs[..., 1].clone()
+        rw = self.regulariser_weights
+        heights = self.target_height
+        reward = (
+            rw.w_ic * r_ic
+            + rw.w_height * torch.exp(-((height_error / heights / rw.height_scale) ** 2)).mean(1)
+            + rw.w_tilt * torch.exp(-tilt.clamp_min(0.0) / rw.tilt_scale).mean(1)
+            - rw.w_torque * self._torque_pen
+        )
+        fallen = torch.zeros_like(finite)
+        for a, slot in enumerate(self.slots):
+            fallen |= body_q[:, slot.root_body, 2] < self._per_agent[a]["fall_height"]
+        terminated = fallen | ~finite
+        reward = torch.where(finite, reward, torch.zeros_like(reward))
+        time_out = (self.steps >= self.episode_length) & ~terminated
+        done = terminated | time_out
+        info = {
+            "time_out": time_out,
+            "terminated": terminated,
+            "r_ic": torch.where(finite, r_ic, torch.zeros_like(r_ic)),
+            "d_l": terms[:, 0],
+            "d_ed": terms[:, 1],
+            "d_cp": terms[:, 2],
+            "d_far": terms[:, 3],
+            "height_error": height_error,
+            "tilt": tilt,
+            "torque": self._torque_pen.clone(),
+            "frame": self.frame.clone(),
+        }
+        self._reset_worlds(done)
+        return self._observe(), reward, done, info
+
+    def play_trajectories(
+        self, trajectories: tuple[torch.Tensor, torch.Tensor], start_frame: int = 0
+    ) -> dict[str, torch.Tensor]:
+        """Play one joint-coordinate trajectory per agent through the physics with PD tracking.
+
+        trajectories: agent a's coordinates [T, coords_a] at the demonstration's frames (free root
+        first, e.g. ``buddy_warp.retarget.ik_retarget``); every world starts at ``start_frame`` in the
+        trajectory's pose, then each policy step targets the trajectory at the world's reference
+        frame. Runs one episode (``episode_seconds`` or the rest of the clip). Returns "r_ic" [S, W]
+        (0 once a world has fallen), "alive" [S, W] bool (no termination yet) and "frame" [S]: the
+        kinematic-retargeting baseline's interaction reward.
+        """
+        traj = [torch.as_tensor(t, dtype=torch.float32, device=self.device) for t in trajectories]
+        for a, t in enumerate(traj):
+            if t.ndim != 2 or t.shape[0] != self.num_frames or t.shape[1] != self.slots[a].coord_count:
+                raise BuddyError(
+                    f"trajectory of agent {a} must be [{self.num_frames}, {self.slots[a].coord_count}], got {list(t.shape)}"
+                )
+        self.reset_to(start_frame, (traj[0][start_frame], traj[1][start_frame]))
+        steps = int(self.episode_length[0])
+        alive = torch.ones(self.num_worlds, dtype=torch.bool, device=self.device)
+        rewards, alives, frames = [], [], []
+        for _ in range(steps):
+            # track the pose of the moment the step ends at (the frame the reward will read)
+            frame = self._frame_after(self.steps + 1).long()
+            _, _, _, info = self.step_targets([traj[0][frame], traj[1][frame]])
+            alive = alive & ~info["terminated"]
+            rewards.append(torch.where(alive, info["r_ic"], torch.zeros_like(info["r_ic"])))
+            alives.append(alive.clone())
+            frames.append(info["frame"][0])
+        return {"r_ic": torch.stack(rewards), "alive": torch.stack(alives), "frame": torch.stack(frames)}
+
+    def _compute_torque(self) -> None:
+        """PD torque of every actuated dof [W, action_0 + action_1], clamped to the effort limits:
+        ke (q_target - q) + kd (qd_target - qd), the drive law of both position and velocity dofs."""
+        _, _, q, qd = self._views["state_0"]
+        column = 0
+        for a, slot in enumerate(self.slots):
+            p = self._per_agent[a]
+            tau = p["ke"] * (self.target_q[:, slot.joint_coords] - q[:, slot.joint_coords]) + p["kd"] * (
+                self.target_qd[:, slot.joint_dofs] - qd[:, slot.joint_dofs]
+            )
+            self._torque[:, column : column + slot.action_dim] = torch.clamp(tau, -p["effort"], p["effort"])
+            column += slot.action_dim
+
+    # ------------------------------------------------------------------ observation
+
+    def _observe(self) -> Obs:
+        body_q, body_qd, q, qd = self._views["state_0"]
+        W, k = self.num_worlds, self.eig.num_edges
+        embedded_graph_features_from_body_q(
+            self.state_0.body_q,
+            self.vertex_body,
+            self.vertex_offset,
+            self.ref_edge_index[self.frame.long()].contiguous(),
+            out=self._sim_features,
+        )
+        future = (self.frame.long()[:, None] + self._future).clamp_max(self.num_frames - 1)  # [W, F]
+        ref = self.ref_features[future]  # [W, F, k, 6]
+        roots = [slot.root_body for slot in self.slots]
+        root_pos = [body_q[:, r, :3] for r in roots]
+        root_rot = [body_q[:, r, 3:7] for r in roots]
+        yaw = [yaw_of(r) for r in root_rot]
+        remaining = (1.0 - self.steps.to(torch.float32) / self.episode_length.to(torch.float32))[:, None]
+        obs = []
+        for a, slot in enumerate(self.slots):
+            p = self._per_agent[a]
+            b = 1 - a
+            cos, sin = torch.cos(-yaw[a]), torch.sin(-yaw[a])
+            local_rot = quat_mul(yaw_quat(-yaw[a]), root_rot[a])
+            x_axis = quat_rotate(local_rot, torch.tensor([1.0, 0.0, 0.0], device=self.device).expand(W, 3))
+            z_axis = quat_rotate(local_rot, torch.tensor([0.0, 0.0, 1.0], device=self.device).expand(W, 3))
+            lin = rotate_z(body_qd[:, roots[a], :3], cos, sin)
+            ang = rotate_z(body_qd[:, roots[a], 3:6], cos, sin)
+            joint_pos = (q[:, slot.joint_coords] - p["neutral_q"][ROOT_COORDS:]) * p["position"]
+            joint_vel = qd[:, slot.joint_dofs]
+            own_xy = torch.cat((root_pos[a][:, :2], torch.zeros(W, 1, device=self.device)), dim=1)
+            partner_pos = rotate_z(root_pos[b] - own_xy, cos, sin)  # xy relative, z the partner's height
+            rel_yaw = yaw[b] - yaw[a]
+            partner_vel = rotate_z(body_qd[:, roots[b], :3], cos, sin)
+            ref_rel = rotate_z(ref[..., :3], cos[:, None, None], sin[:, None, None])
+            ref_mid = rotate_z(ref[..., 3:] - own_xy[:, None, None], cos[:, None, None], sin[:, None, None])
+            ref_obs = torch.cat((ref_rel, ref_mid), dim=-1) / self.L_ref[:, None, None, None]
+            sim_rel = rotate_z(self._sim_features[..., :3], cos[:, None], sin[:, None])
+            sim_mid = rotate_z(self._sim_features[..., 3:] - own_xy[:, None], cos[:, None], sin[:, None])
+            sim_obs = torch.cat((sim_rel, sim_mid), dim=-1) / self.L_sim[:, None, None]
+            obs.append(
+                torch.cat(
+                    (
+                        root_pos[a][:, 2:3],
+                        x_axis,
+                        z_axis,
+                        lin,
+                        ang,
+                        joint_pos,
+                        joint_vel,
+                        partner_pos,
+                        torch.stack((torch.cos(rel_yaw), torch.sin(rel_yaw)), dim=1),
+                        partner_vel,
+                        ref_obs.reshape(W, -1),
+                        sim_obs.reshape(W, -1),
+                        remaining,
+                    ),
+                    dim=1,
+                )
+            )
+        return {"agent": obs, "critic": torch.cat(obs, dim=1)}

@@ -1,0 +1,237 @@
+"""The interaction environment: standing still, per-world resets, NaN recovery, the reward against an
+independent NumPy computation of DESIGN.md's formula, observation shapes and time-outs.
+
+One humanoid-pair environment of 4 worlds is built for the whole session (model building and the
+solver's kernels compile once), plus one small mixed pair (humanoid with Stretch).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from buddy_warp import skeleton
+from buddy_warp.clip import InteractionClip
+from buddy_warp.correspondence import correspond
+from buddy_warp.eig import EmbeddedGraph
+from buddy_warp.env import InteractionEnv
+from buddy_warp.retarget import human_morphology_length
+
+WORLDS = 4
+FPS = 30.0
+FRAMES = 90  # 3 s
+EPISODE_SECONDS = 1.0  # 60 policy steps, shorter than any clip remainder a reset can draw
+
+
+def facing_pair_graph(frames: int = FRAMES) -> EmbeddedGraph:
+    """Two adults in the rest pose facing each other 1.2 m apart, one waving a hand; 4 edges."""
+    rest = skeleton.rest_positions()
+    facing = rest * np.array([-1.0, -1.0, 1.0]) + np.array([1.2, 0.0, 0.0])  # turned 180 degrees about z
+    positions = np.stack([np.broadcast_to(rest, (frames, 22, 3)), np.broadcast_to(facing, (frames, 22, 3))], axis=1).copy()
+    t = np.arange(frames) / FPS
+    positions[:, 0, skeleton.JOINT_INDEX["r_wrist"], 0] += 0.1 * np.sin(2.0 * t)
+    clip = InteractionClip(positions.astype(np.float32), FPS, "facing")
+    j = skeleton.JOINT_INDEX
+    edges = np.array([(0, 0), (j["r_wrist"], j["r_wrist"]), (j["l_wrist"], j["l_wrist"]), (j["head"], j["head"])], np.int32)
+    return EmbeddedGraph.from_edges(clip, np.broadcast_to(edges, (frames, 4, 2)).copy())
+
+
+@pytest.fixture(scope="session")
+def env() -> InteractionEnv:
+    torch.set_num_threads(1)
+    return InteractionEnv(("humanoid", "humanoid"), facing_pair_graph(), WORLDS, "cpu", seed=0, episode_seconds=EPISODE_SECONDS)
+
+
+@pytest.fixture(scope="session")
+def mixed_env() -> InteractionEnv:
+    return InteractionEnv(("humanoid", "stretch"), facing_pair_graph(), 2, "cpu", seed=1, episode_seconds=EPISODE_SECONDS)
+
+
+def zero_actions(env: InteractionEnv) -> list[torch.Tensor]:
+    return [torch.zeros(env.num_worlds, n) for n in env.action_dims]
+
+
+def root_heights(env: InteractionEnv) -> np.ndarray:
+    """[W, 2] root body height of each agent."""
+    return np.stack([env.body_q[:, s.root_body, 2].numpy() for s in env.slots], axis=1)
+
+
+def test_zero_actions_keep_both_humanoids_standing_for_one_and_a_half_seconds(env):
+    env.reset()
+    neutral = np.array([s.embodiment.neutral_root_height for s in env.slots])
+    for _ in range(90):
+        _, reward, _, info = env.step(zero_actions(env))
+        assert not info["terminated"].any()
+        assert torch.isfinite(reward).all()
+    heights = root_heights(env)
+    assert np.all(np.abs(heights - neutral) < 0.1 * neutral), heights
+    assert (info["tilt"] < 0.05).all(), info["tilt"]
+
+
+def test_zero_actions_keep_a_humanoid_and_a_stretch_upright(mixed_env):
+    mixed_env.reset()
+    neutral = np.array([s.embodiment.neutral_root_height for s in mixed_env.slots])
+    for _ in range(60):
+        obs, _, _, info = mixed_env.step(zero_actions(mixed_env))
+        assert not info["terminated"].any()
+    assert np.all(np.abs(root_heights(mixed_env) - neutral) < 0.1 * neutral)
+    assert [o.shape[1] for o in obs["agent"]] == list(mixed_env.obs_dims)
+    assert all(torch.isfinite(o).all() for o in obs["agent"])
+
+
+def test_reset_places_agents_at_the_demonstrators_pelvis_facing_their_heading(env):
+    env.reset()
+    positions = env.eig.clip.positions
+    start = env.start_frame.numpy()
+    for a, slot in enumerate(env.slots):
+        pelvis = positions[start, a, skeleton.JOINT_INDEX["pelvis"], :2]
+        root = env.body_q[:, slot.root_body, :2].numpy()
+        assert np.all(np.linalg.norm(root - pelvis, axis=1) < 0.1)
+        quat = env.body_q[:, slot.root_body, 3:7].numpy().astype(np.float64)
+        x, y, z, w = quat.T
+        forward_x, forward_y = 1 - 2 * (y * y + z * z), 2 * (x * y + w * z)  # body x axis in the world
+        expected = 0.0 if a == 0 else np.pi  # demonstrator 0 faces +x, demonstrator 1 faces -x
+        heading_error = np.angle(np.exp(1j * (np.arctan2(forward_y, forward_x) - expected)))
+        assert np.all(np.abs(heading_error) < 0.15)
+
+
+def test_reset_with_a_mask_changes_only_the_masked_worlds(env):
+    env.reset()
+    for _ in range(10):
+        env.step(zero_actions(env))
+    before_q = env.joint_q.clone()
+    before_steps = env.steps.clone()
+    mask = torch.tensor([False, True, False, True])
+    env.reset(mask)
+    after_q = env.joint_q
+    assert torch.equal(after_q[~mask], before_q[~mask])
+    assert torch.equal(env.steps[~mask], before_steps[~mask])
+    assert (env.steps[mask] == 0).all()
+    assert not torch.allclose(after_q[mask], before_q[mask])
+
+
+def test_nan_in_one_world_resets_that_world_and_leaves_the_others_as_without_it(env):
+    env.reset()
+    for _ in range(5):
+        env.step(zero_actions(env))
+    snapshot = [t.clone() for t in (env.joint_q, env.joint_qd, env.steps, env.start_frame, env.frame)]
+
+    def restore() -> None:
+        env.joint_q.copy_(snapshot[0])
+        env.joint_qd.copy_(snapshot[1])
+        env.steps.copy_(snapshot[2])
+        env.start_frame.copy_(snapshot[3])
+        env.frame.copy_(snapshot[4])
+        env.solver.reset(env.state_0, flags=0)  # the same warm start in both runs
+
+    restore()
+    _, _, done_clean, _ = env.step(zero_actions(env))
+    clean = env.joint_q.clone()
+    restore()
+    env.joint_q[1, 10] = float("nan")
+    _, reward, done, info = env.step(zero_actions(env))
+    assert done[1] and info["terminated"][1] and reward[1] == 0.0
+    assert env.steps[1] == 0
+    assert torch.isfinite(env.joint_q).all() and torch.isfinite(env.body_q).all()
+    others = torch.tensor([0, 2, 3])
+    assert not done[others].any() and not done_clean[others].any()
+    torch.testing.assert_close(env.joint_q[others], clean[others], atol=1e-5, rtol=0)
+
+
+def rotate(quat_xyzw: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate v [..., 3] by quaternions [..., 4] (x, y, z, w) through the rotation matrix, float64."""
+    x, y, z, w = np.moveaxis(quat_xyzw, -1, 0)
+    R = np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+    return np.einsum("...ij,...j->...i", R, v)
+
+
+def numpy_interaction_reward(env: InteractionEnv, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """DESIGN.md's reward of every world from the body poses now in the state -> (r [W], terms [W, 4])."""
+    body_q = env.body_q.numpy().astype(np.float64)  # [W, B, 7]
+    vertices = []
+    for slot in env.slots:
+        emb = slot.embodiment
+        corr = correspond(emb)
+        bodies = np.array([slot.body_offset + emb.body_index(body) for body in corr.body])
+        offsets = np.asarray(corr.offset, dtype=np.float64)
+        pose = body_q[:, bodies]  # [W, 22, 7]
+        vertices.append(pose[..., :3] + rotate(pose[..., 3:], offsets))
+    L_sim = np.mean([s.embodiment.morphology_length for s in env.slots])
+    positions = env.eig.clip.positions.astype(np.float64)
+    L_ref = 0.5 * (human_morphology_length(positions[:, 0]) + human_morphology_length(positions[:, 1]))
+    wts = env.reward_weights
+    rewards, terms = [], []
+    for w in range(env.num_worlds):
+        edges = env.eig.edge_index[frame[w]]
+        ref = env.eig.features[frame[w]].astype(np.float64)
+        pa, pb = vertices[0][w, edges[:, 0]], vertices[1][w, edges[:, 1]]
+        rel, mid_z = pb - pa, 0.5 * (pa[:, 2] + pb[:, 2])
+        d_l = np.sum(np.abs(np.linalg.norm(rel, axis=1) / L_sim - np.linalg.norm(ref[:, :3], axis=1) / L_ref))
+        s, r = rel[0, :2], ref[0, :2]
+        d_ed = 1.0 - s @ r / (np.linalg.norm(s) * np.linalg.norm(r))
+        d_cp = np.sum(np.abs(mid_z / L_sim - ref[:, 5] / L_ref))
+        d_far = d_l
+        rewards.append(0.9 * np.exp(-wts.w_l * d_l) * np.exp(-wts.w_ed * d_ed) * np.exp(-wts.w_cp * d_cp) + 0.1 * np.exp(-wts.w_far * d_far))
+        terms.append([d_l, d_ed, d_cp, d_far])
+    return np.array(rewards), np.array(terms)
+
+
+def test_reward_equals_a_numpy_computation_of_the_design_formula_on_the_state(env):
+    env.reset()
+    for _ in range(20):
+        _, _, done, info = env.step([torch.rand(env.num_worlds, n) * 0.4 - 0.2 for n in env.action_dims])
+    assert not done.any()
+    expected_r, expected_terms = numpy_interaction_reward(env, info["frame"].numpy())
+    np.testing.assert_allclose(info["r_ic"].numpy(), expected_r, rtol=1e-4, atol=1e-5)
+    got_terms = np.stack([info[k].numpy() for k in ("d_l", "d_ed", "d_cp", "d_far")], axis=1)
+    np.testing.assert_allclose(got_terms, expected_terms, rtol=1e-4, atol=1e-4)
+    heights = root_heights(env)
+    targets = np.array([s.embodiment.neutral_root_height for s in env.slots])
+    np.testing.assert_allclose(info["height_error"].numpy(), heights - targets, atol=1e-5)
+
+
+def test_observations_have_the_declared_shapes_and_are_finite(env):
+    obs = env.reset()
+    assert len(obs["agent"]) == 2
+    for o, dim in zip(obs["agent"], env.obs_dims):
+        assert tuple(o.shape) == (WORLDS, dim) and o.dtype == torch.float32
+        assert torch.isfinite(o).all()
+    assert tuple(obs["critic"].shape) == (WORLDS, env.critic_obs_dim)
+    assert env.action_dims == (63, 63)
+
+
+def test_done_at_the_episode_length_is_a_time_out_not_a_termination(env):
+    env.reset()
+    steps = int(round(EPISODE_SECONDS * 60))
+    for i in range(1, steps + 1):
+        _, _, done, info = env.step(zero_actions(env))
+        if i < steps:
+            assert not done.any()
+    assert done.all() and info["time_out"].all() and not info["terminated"].any()
+    assert (env.steps == 0).all()
+
+
+def test_playing_the_neutral_trajectory_keeps_both_standing_and_reports_the_step_rewards(env):
+    frames = env.num_frames
+    neutral = []
+    for a, slot in enumerate(env.slots):
+        q = np.tile(slot.embodiment.neutral_joint_q.astype(np.float32), (frames, 1))
+        pelvis = env.eig.clip.positions[:, a, skeleton.JOINT_INDEX["pelvis"]]
+        q[:, :2] = pelvis[:, :2]
+        if a == 1:  # demonstrator 1 faces -x: yaw by pi is the quaternion (0, 0, 1, 0)
+            q[:, 3:7] = [0.0, 0.0, 1.0, 0.0]
+        neutral.append(q)
+    played = env.play_trajectories((neutral[0], neutral[1]), start_frame=0)
+    steps = int(round(EPISODE_SECONDS * 60))
+    assert tuple(played["r_ic"].shape) == (steps, WORLDS)
+    assert played["alive"].all()
+    assert (played["frame"][1:] >= played["frame"][:-1]).all() and int(played["frame"][-1]) == steps // 2
+    assert (played["r_ic"] > 0.3).all()  # standing where the demonstrators stand matches the root edge
