@@ -1,0 +1,192 @@
+"""Training the interaction embedding on one clip, and building its Embedded Interaction Graph.
+
+The predictor (``selector.InteractionPredictor``) is trained on short rollouts of both characters
+at once from random frames of the clip: each step builds both characters' graphs from the current
+(ground-truth or predicted) world poses, predicts each character's next pose with the same model,
+and places the predictions in the world by integrating their root deltas. Scheduled sampling as
+in the MVAE (teacher forcing, a ramp, then autoregressive). The loss is the MSE of the normalised
+next poses plus ``consistency`` (lambda) times the variance over frames of the Gumbel-softmax
+outputs (graph consistency). The Gumbel noise of the selection is annealed linearly from 1 to 0
+over the first ``noise_end`` of the iterations, so the last ones train on the argmax selections
+that the EIG and the rollouts use. The graph features carry no gradient (they come from a Warp kernel);
+gradients reach the selection through the straight-through attention.
+
+The EIG's edges at frame t are character 1's selection on the demonstration (eval mode: argmax,
+no noise), written as (vertex of character 1, vertex of character 2); edge 0 is the root edge.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from buddy_warp.clip import InteractionClip
+from buddy_warp.eig import EmbeddedGraph
+from buddy_warp.errors import BuddyError
+from buddy_warp.embedding.mvae import MVAE, library_mvae, sampling_probability
+from buddy_warp.embedding.pose import encode_sequence, integrate
+from buddy_warp.embedding.selector import (
+    GraphVariant,
+    InteractionPredictor,
+    Selection,
+    character_frame_graph,
+    world_edge_index,
+)
+
+
+@dataclass
+class EmbedConfig:
+    iterations: int = 600
+    batch: int = 64
+    horizon: int = 4
+    hidden: int = 128
+    key_dim: int = 32
+    lr: float = 1e-3
+    tau: float = 1.0
+    consistency: float = 0.1
+    teacher_fraction: float = 0.2
+    ramp_fraction: float = 0.3
+    noise_end: float = 0.8
+    seed: int = 0
+
+    @classmethod
+    def quick(cls) -> "EmbedConfig":
+        return cls(iterations=300, hidden=64, key_dim=16)
+
+    # The scheduled-sampling schedule reads these names (shared with MVAEConfig).
+    @property
+    def steps(self) -> int:
+        return self.iterations
+
+
+@dataclass
+class ClipTensors:
+    """A clip ready for rollouts: positions [T, 2, 22, 3], poses [T, 2, 69] (normalised),
+    root_xy [T, 2, 2], yaw [T, 2]."""
+
+    positions: torch.Tensor
+    poses: torch.Tensor
+    root_xy: torch.Tensor
+    yaw: torch.Tensor
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.positions.shape[0])
+
+
+def clip_tensors(clip: InteractionClip, mvae: MVAE, device: str = "cpu") -> ClipTensors:
+    encoded = [encode_sequence(clip.positions[:, person]) for person in (0, 1)]
+    poses = torch.stack([e[0] for e in encoded], 1).to(device)
+    return ClipTensors(
+        positions=torch.as_tensor(clip.positions, dtype=torch.float32, device=device),
+        poses=mvae.normalise(poses),
+        root_xy=torch.stack([e[1] for e in encoded], 1).to(device),
+        yaw=torch.stack([e[2] for e in encoded], 1).to(device),
+    )
+
+
+def predict_both(
+    predictor: InteractionPredictor, pose: torch.Tensor, positions: torch.Tensor, root_xy: torch.Tensor,
+    yaw: torch.Tensor,
+) -> tuple[torch.Tensor, Selection | None]:
+    """One step for both characters. pose [B, 2, 69] normalised, positions [B, 2, 22, 3], root_xy
+    [B, 2, 2], yaw [B, 2] -> (next poses [B, 2, 69] normalised, selection over the 2B characters,
+    character-major within each frame)."""
+    B = pose.shape[0]
+    graph = character_frame_graph(positions, root_xy, yaw)
+    pred, selection = predictor(pose.reshape(2 * B, -1), graph.reshape(2 * B, *graph.shape[2:]))
+    return pred.reshape(B, 2, -1), selection
+
+
+def train_embedding(
+    clip: InteractionClip, variant: GraphVariant, mvae: MVAE, config: EmbedConfig, device: str = "cpu",
+    progress: bool = True,
+) -> tuple[InteractionPredictor, list[dict]]:
+    """Fit the edge selection and graph encoder of ``variant`` on ``clip``; the MVAE decoder stays fixed."""
+    data = clip_tensors(clip, mvae, device)
+    if data.num_frames < config.horizon + 2:
+        raise BuddyError(f"{clip.source}: {data.num_frames} frames, need at least {config.horizon + 2} to train")
+    torch.manual_seed(config.seed)
+    rng = random.Random(config.seed)
+    predictor = InteractionPredictor(
+        variant, mvae.decoder, mvae.config.latent, config.hidden, config.key_dim, seed=config.seed, tau=config.tau
+    ).to(device)
+    params = [p for p in predictor.parameters() if p.requires_grad]
+    optimiser = torch.optim.Adam(params, lr=config.lr)
+    history: list[dict] = []
+    predictor.train()
+    bar = tqdm(range(config.iterations), desc=variant.name, disable=not progress, dynamic_ncols=True)
+    for it in bar:
+        starts = torch.tensor([rng.randrange(data.num_frames - config.horizon - 1) for _ in range(config.batch)],
+                              device=device)
+        pose, positions = data.poses[starts], data.positions[starts]
+        root_xy, yaw = data.root_xy[starts], data.yaw[starts]
+        p_sample = sampling_probability(it, config)
+        if predictor.selector is not None:
+            predictor.selector.noise_scale = max(0.0, 1.0 - it / max(config.noise_end * config.iterations, 1.0))
+        recon = pose.new_zeros(())
+        variance = pose.new_zeros(())
+        for s in range(config.horizon):
+            target = data.poses[starts + s + 1]
+            pred, selection = predict_both(predictor, pose, positions, root_xy, yaw)
+            recon = recon + ((pred - target) ** 2).mean()
+            if selection is not None and selection.soft.shape[1] > 1:
+                soft = selection.soft[:, 1:].reshape(config.batch, 2, -1, selection.soft.shape[-1])
+                variance = variance + soft.var(dim=0).sum(-1).mean()
+            use_pred = (torch.rand(config.batch, 1, 1, device=device) < p_sample).to(pred.dtype)
+            pose = use_pred * pred + (1.0 - use_pred) * target
+            positions, root_xy, yaw = integrate(mvae.denormalise(pose.detach()), root_xy, yaw)
+        loss = (recon + config.consistency * variance) / config.horizon
+        optimiser.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 10.0)
+        optimiser.step()
+        history.append({"iteration": it + 1, "recon": recon.item() / config.horizon,
+                        "variance": variance.item() / config.horizon})
+        bar.set_postfix(recon=f"{history[-1]['recon']:.4f}")
+    return predictor.eval(), history
+
+
+@torch.no_grad()
+def demonstration_selection(predictor: InteractionPredictor, data: ClipTensors, chunk: int = 256) -> np.ndarray:
+    """Each character's selected edge numbers (its own graph) on the demonstration: [T, 2, heads]."""
+    predictor.eval()
+    out = []
+    for lo in range(0, data.num_frames, chunk):
+        sl = slice(lo, lo + chunk)
+        _, selection = predict_both(predictor, data.poses[sl], data.positions[sl], data.root_xy[sl], data.yaw[sl])
+        out.append(selection.index.reshape(-1, 2, selection.index.shape[-1]).cpu().numpy())
+    return np.concatenate(out)
+
+
+def build_eig(
+    clip: InteractionClip,
+    edges: int = 4,
+    quick: bool = False,
+    iterations: int | None = None,
+    mvae: MVAE | None = None,
+    device: str = "cpu",
+    seed: int = 0,
+    progress: bool = True,
+) -> EmbeddedGraph:
+    """Learn the embedded interaction graph of ``clip`` with ``edges`` edges (edge 0 the root edge).
+
+    Uses ``mvae`` or else the library's pretrained MVAE (trained once, then cached; see
+    ``mvae.library_mvae``). ``quick`` uses the small configurations; ``iterations`` overrides the
+    embedding's training budget. Edges per frame are character 1's selection.
+    """
+    if edges < 1:
+        raise BuddyError(f"--edges must be at least 1 (edge 0 is the root edge), got {edges}")
+    config = EmbedConfig.quick() if quick else EmbedConfig()
+    config.seed = seed
+    if iterations is not None:
+        config.iterations = iterations
+    if mvae is None:
+        mvae = library_mvae(quick=quick, device=device, progress=progress)
+    predictor, _ = train_embedding(clip, GraphVariant(f"E{edges}", "learned", edges), mvae, config, device, progress)
+    selection = demonstration_selection(predictor, clip_tensors(clip, mvae, device))
+    return EmbeddedGraph.from_edges(clip, world_edge_index(selection[:, 0], character=0))

@@ -1,0 +1,193 @@
+"""Edge selection by hard cross-attention, the graph encoder, and the interaction pose predictor.
+
+Per character k and frame t the query is the encoded current pose of k; the keys are the 484
+edges of the full interaction graph, each encoded on its own (an MLP of its 6-D feature plus a
+learned embedding of its index, so that edges with similar geometry stay distinguishable); the
+values are the raw 6-D edge features. Each attention head picks exactly one edge with a hard
+Gumbel-softmax (one-hot forward, soft gradients backward: straight-through); head 0 is fixed to
+the root edge, pelvis to pelvis. The picked features go through a graph encoder to a latent z,
+and the pretrained MVAE decoder turns (pose_t, z) into pose_t+1.
+
+Frame of the edge features: the graph is expressed for character k. Both characters' joints are
+moved into k's heading frame (origin at k's pelvis ground point, +X along k's heading, Z up), and
+k plays character 1 of the graph: for k = 0 the edge e = i*22 + j joins k's vertex i to the
+partner's vertex j as in DESIGN.md; for k = 1 the roles are swapped (vertex i of character 2 to
+vertex j of character 1). One model thus serves both characters.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from buddy_warp.embedding.pose import POSE_DIM, to_local
+from buddy_warp.skeleton import NUM_JOINTS
+from kernels.interaction_graph import full_graph_features
+
+NUM_EDGES = NUM_JOINTS * NUM_JOINTS
+EDGE_DIM = 6
+ROOT_EDGE = 0
+
+
+def character_frame_graph(positions: torch.Tensor, root_xy: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """Full graphs of both characters, each in its own frame.
+
+    positions [B, 2, 22, 3] world joints, root_xy [B, 2, 2], yaw [B, 2] of each character ->
+    [B, 2, 484, 6]: entry [:, k] is the graph with character k as character 1 (see the module doc).
+    No gradient flows through it (the features come from a Warp kernel).
+    """
+    B = positions.shape[0]
+    with torch.no_grad():
+        own, partner = [], []
+        for k in (0, 1):
+            local = to_local(positions, root_xy[:, k][:, None], yaw[:, k][:, None])  # [B, 2, 22, 3]
+            own.append(local[:, k])
+            partner.append(local[:, 1 - k])
+        pos_a = torch.stack(own, 1).reshape(2 * B, NUM_JOINTS, 3).float().contiguous()
+        pos_b = torch.stack(partner, 1).reshape(2 * B, NUM_JOINTS, 3).float().contiguous()
+        return full_graph_features(pos_a, pos_b).reshape(B, 2, NUM_EDGES, EDGE_DIM)
+
+
+def world_edge_index(selection: np.ndarray, character: int = 0) -> np.ndarray:
+    """Edge numbers [..., k] of ``character``'s own graph -> edge_index [..., k, 2] as
+    (vertex of character 1, vertex of character 2)."""
+    own, partner = np.divmod(np.asarray(selection), NUM_JOINTS)
+    pair = (own, partner) if character == 0 else (partner, own)
+    return np.stack(pair, axis=-1).astype(np.int32)
+
+
+@dataclass(frozen=True)
+class GraphVariant:
+    """Which edges feed the graph encoder.
+
+    mode: "none" (no graph: E0), "learned" (``edges`` heads, head 0 the root edge: E1, E4, E8),
+    "full" (all 484 edges: EF), "random" (root plus ``edges - 1`` random edges fixed for the clip: ER).
+    """
+
+    name: str
+    mode: str
+    edges: int
+
+    @property
+    def feature_count(self) -> int:
+        return {"none": 0, "full": NUM_EDGES}.get(self.mode, self.edges)
+
+
+ABLATION_VARIANTS: tuple[GraphVariant, ...] = (
+    GraphVariant("E0", "none", 0),
+    GraphVariant("E1", "learned", 1),
+    GraphVariant("E4", "learned", 4),
+    GraphVariant("E8", "learned", 8),
+    GraphVariant("EF", "full", NUM_EDGES),
+    GraphVariant("ER", "random", 4),
+)
+
+
+def _mlp(sizes: list[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(nn.ELU())
+    return nn.Sequential(*layers)
+
+
+@dataclass
+class Selection:
+    """What the attention picked. index [N, heads] edge numbers; soft [N, heads, 484] the (Gumbel-)softmax."""
+
+    index: torch.Tensor
+    soft: torch.Tensor
+
+
+class EdgeSelector(nn.Module):
+    """Hard multi-head cross-attention over the 484 edges; head 0 is the root edge."""
+
+    def __init__(self, heads: int, hidden: int, key_dim: int, tau: float = 1.0):
+        super().__init__()
+        if heads < 1:
+            raise ValueError(f"an edge selector needs at least the root head, got {heads} heads")
+        self.heads = heads
+        self.key_dim = key_dim
+        self.tau = tau
+        # scale of the Gumbel noise in training mode; the trainer anneals it to 0 so that training
+        # ends on the noise-free (argmax) selections the graph is read with
+        self.noise_scale = 1.0
+        learned = heads - 1
+        self.query = _mlp([POSE_DIM, hidden, max(learned, 1) * key_dim])
+        self.key = _mlp([EDGE_DIM, key_dim, key_dim])
+        self.edge_embedding = nn.Parameter(torch.randn(NUM_EDGES, key_dim) * 0.1)
+
+    def logits(self, pose: torch.Tensor, graph: torch.Tensor) -> torch.Tensor:
+        """pose [N, 69] (normalised), graph [N, 484, 6] -> attention logits [N, heads - 1, 484]."""
+        q = self.query(pose).reshape(pose.shape[0], -1, self.key_dim)[:, : self.heads - 1]
+        k = self.key(graph) + self.edge_embedding
+        return torch.einsum("nhd,ned->nhe", q, k) / math.sqrt(self.key_dim)
+
+    def forward(self, pose: torch.Tensor, graph: torch.Tensor) -> tuple[torch.Tensor, Selection]:
+        """-> (one-hot attention [N, heads, 484] with straight-through gradients, Selection).
+
+        In training mode each learned head samples with Gumbel noise (times ``noise_scale``); in eval
+        mode it takes the argmax.
+        """
+        N = pose.shape[0]
+        root = torch.zeros(N, 1, NUM_EDGES, dtype=graph.dtype, device=graph.device)
+        root[:, 0, ROOT_EDGE] = 1.0
+        if self.heads == 1:
+            return root, Selection(torch.zeros(N, 1, dtype=torch.long, device=graph.device), root)
+        logits = self.logits(pose, graph)
+        if self.training and self.noise_scale > 0.0:
+            uniform = torch.rand_like(logits).clamp(1e-9, 1.0 - 1e-9)
+            logits = logits - self.noise_scale * torch.log(-torch.log(uniform))
+        soft = torch.softmax(logits / self.tau, dim=-1)
+        index = soft.argmax(-1)
+        hard = torch.nn.functional.one_hot(index, NUM_EDGES).to(soft.dtype)
+        # straight-through: exactly one-hot forward ((soft - soft) is exactly 0), soft gradients backward
+        attention = hard + (soft - soft.detach())
+        index = torch.cat([torch.full((N, 1), ROOT_EDGE, dtype=index.dtype, device=index.device), index], 1)
+        return torch.cat([root, attention], 1), Selection(index, torch.cat([root, soft], 1))
+
+
+class InteractionPredictor(nn.Module):
+    """pose_t and the character-frame full graph -> pose_t+1 of one character (shared by both).
+
+    The graph encoder maps (pose_t, selected edge features) to the decoder's latent; the
+    pretrained decoder is frozen.
+    """
+
+    def __init__(self, variant: GraphVariant, decoder: nn.Module, latent: int, hidden: int, key_dim: int,
+                 seed: int = 0, tau: float = 1.0):
+        super().__init__()
+        self.variant = variant
+        self.selector = EdgeSelector(variant.edges, hidden, key_dim, tau) if variant.mode == "learned" else None
+        if variant.mode == "random":
+            rng = np.random.default_rng(seed)
+            picks = rng.choice(np.arange(1, NUM_EDGES), size=variant.edges - 1, replace=False)
+            fixed = torch.as_tensor(np.concatenate([[ROOT_EDGE], picks]), dtype=torch.long)
+        else:
+            fixed = torch.zeros(0, dtype=torch.long)
+        self.register_buffer("fixed_edges", fixed)
+        self.graph_encoder = _mlp([POSE_DIM + variant.feature_count * EDGE_DIM, hidden, hidden, latent])
+        self.decoder = decoder
+        for p in self.decoder.parameters():
+            p.requires_grad_(False)
+
+    def forward(self, pose: torch.Tensor, graph: torch.Tensor) -> tuple[torch.Tensor, Selection | None]:
+        """pose [N, 69] normalised, graph [N, 484, 6] -> (next pose [N, 69] normalised, selection)."""
+        selection = None
+        mode = self.variant.mode
+        if mode == "none":
+            features = graph.new_zeros(pose.shape[0], 0)
+        elif mode == "full":
+            features = graph.reshape(pose.shape[0], -1)
+        elif mode == "random":
+            features = graph[:, self.fixed_edges].reshape(pose.shape[0], -1)
+        else:
+            attention, selection = self.selector(pose, graph)
+            features = torch.einsum("nhe,nef->nhf", attention, graph).reshape(pose.shape[0], -1)
+        z = self.graph_encoder(torch.cat([pose, features], -1))
+        return self.decoder(pose, z), selection

@@ -1,0 +1,213 @@
+"""Tests of the interaction embedding: pose representation, MVAE, hard-attention selection, EIG output, CLIs.
+
+Clips are synthesised here from the skeleton's forward kinematics with smooth random rotations,
+so the tests need no scene library; models are tiny and trained for a few steps.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from buddy_warp.clip import InteractionClip
+from buddy_warp.eig import load_eig
+from buddy_warp.embedding.mvae import MVAEConfig, load_mvae, sequences_from_clips, train_mvae
+from buddy_warp.embedding.pose import encode_sequence, integrate
+from buddy_warp.embedding.selector import (
+    NUM_EDGES,
+    EdgeSelector,
+    GraphVariant,
+    InteractionPredictor,
+    character_frame_graph,
+)
+from buddy_warp.skeleton import axis_angle_to_matrix, forward_kinematics
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def smooth_noise(rng: np.random.Generator, frames: int, shape: tuple, scale: float) -> np.ndarray:
+    """Gaussian-filtered white noise [frames, *shape] with standard deviation ``scale``."""
+    width = 10
+    kernel = np.exp(-0.5 * (np.arange(-3 * width, 3 * width + 1) / width) ** 2)
+    raw = rng.normal(size=(frames + 6 * width,) + shape)
+    out = np.apply_along_axis(lambda v: np.convolve(v, kernel / kernel.sum(), mode="valid"), 0, raw)[:frames]
+    return out * scale / out.std()
+
+
+def synthetic_clip(seed: int, frames: int = 90) -> InteractionClip:
+    """Two people facing each other about a metre apart, moving every joint smoothly."""
+    rng = np.random.default_rng(seed)
+    people = []
+    for person in range(2):
+        rotvec = smooth_noise(rng, frames, (22, 3), 0.25)
+        rotvec[:, 0, :2] = 0.0
+        rotvec[:, 0, 2] = np.pi * person + smooth_noise(rng, frames, (), 0.3)
+        root = np.array([0.5 - person, 0.0, 0.95]) + smooth_noise(rng, frames, (3,), 0.05)
+        people.append(forward_kinematics(axis_angle_to_matrix(rotvec), root))
+    return InteractionClip(np.stack(people, 1).astype(np.float32), 30.0, "synthetic")
+
+
+TINY_MVAE = dict(hidden=32, experts=2, gate_hidden=16, batch=16, rollout=2, checkpoint_every=2)
+
+
+@pytest.fixture(scope="session")
+def clips() -> list[InteractionClip]:
+    return [synthetic_clip(0), synthetic_clip(1)]
+
+
+@pytest.fixture(scope="session")
+def tiny_mvae_path(tmp_path_factory, clips) -> Path:
+    path = tmp_path_factory.mktemp("mvae") / "mvae.pt"
+    torch.manual_seed(0)
+    train_mvae(sequences_from_clips(clips), MVAEConfig(steps=4, **TINY_MVAE), path, progress=False)
+    return path
+
+
+def test_pose_integration_reproduces_world_joint_positions(clips):
+    positions = clips[0].positions[:, 1].astype(np.float64)
+    poses, root_xy, yaw = encode_sequence(positions)
+    assert poses.shape == (positions.shape[0], 69)
+    world, r, y = torch.as_tensor(positions[0]), root_xy[0], yaw[0]
+    for t in range(1, positions.shape[0]):
+        world, r, y = integrate(poses[t], r, y)
+    np.testing.assert_allclose(world.numpy(), positions[-1], atol=1e-4)
+
+
+def test_pose_is_invariant_to_where_the_person_stands_and_faces(clips):
+    positions = clips[0].positions[:, 0].astype(np.float64)
+    angle = 1.1
+    rot = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
+    moved = positions @ rot.T + np.array([3.0, -2.0, 0.0])
+    np.testing.assert_allclose(encode_sequence(moved)[0].numpy(), encode_sequence(positions)[0].numpy(), atol=1e-4)
+
+
+def test_character_graph_swaps_roles_for_character_two_in_its_heading_frame(clips):
+    pos = clips[0].positions[:3].astype(np.float64)  # [3, 2, 22, 3]
+    encoded = [encode_sequence(pos[:, p]) for p in (0, 1)]
+    root_xy = torch.stack([e[1] for e in encoded], 1)
+    yaw = torch.stack([e[2] for e in encoded], 1)
+    graph = character_frame_graph(torch.as_tensor(pos, dtype=torch.float32), root_xy, yaw).numpy()
+    assert graph.shape == (3, 2, NUM_EDGES, 6)
+    for k in (0, 1):
+        for t in range(3):
+            c, s = np.cos(-float(yaw[t, k])), np.sin(-float(yaw[t, k]))
+            rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+            origin = np.array([*root_xy[t, k].numpy(), 0.0])
+            own, partner = (pos[t, k] - origin) @ rot.T, (pos[t, 1 - k] - origin) @ rot.T
+            for i, j in [(0, 0), (20, 21), (15, 7)]:
+                want = np.concatenate([partner[j] - own[i], 0.5 * (own[i] + partner[j])])
+                np.testing.assert_allclose(graph[t, k, i * 22 + j], want, atol=1e-5)
+
+
+@pytest.mark.parametrize("training", [True, False])
+def test_hard_attention_selects_exactly_one_edge_per_head_and_head_zero_is_root(training):
+    torch.manual_seed(0)
+    selector = EdgeSelector(heads=4, hidden=16, key_dim=8).train(training)
+    pose, graph = torch.randn(5, 69), torch.randn(5, NUM_EDGES, 6)
+    attention, selection = selector(pose, graph)
+    assert attention.shape == (5, 4, NUM_EDGES) and selection.index.shape == (5, 4)
+    one_hot = torch.nn.functional.one_hot(selection.index, NUM_EDGES).float()
+    assert torch.equal(attention, one_hot)
+    assert torch.all(selection.index[:, 0] == 0)
+    picked = torch.einsum("nhe,nef->nhf", attention, graph)
+    assert torch.equal(picked, graph[torch.arange(5)[:, None], selection.index])
+
+
+def test_gradients_flow_through_the_hard_selection_to_the_query_and_keys():
+    torch.manual_seed(0)
+    selector = EdgeSelector(heads=3, hidden=16, key_dim=8).train()
+    pose, graph = torch.randn(6, 69), torch.randn(6, NUM_EDGES, 6)
+    attention, _ = selector(pose, graph)
+    (torch.einsum("nhe,nef->nhf", attention, graph) ** 2).sum().backward()
+    for module in (selector.query, selector.key):
+        grads = [p.grad for p in module.parameters()]
+        assert all(g is not None for g in grads) and sum(float(g.abs().sum()) for g in grads) > 0
+
+
+def test_predictor_shapes_for_every_ablation_variant(tiny_mvae_path):
+    mvae = load_mvae(tiny_mvae_path)
+    for variant in (GraphVariant("E0", "none", 0), GraphVariant("E4", "learned", 4),
+                    GraphVariant("EF", "full", NUM_EDGES), GraphVariant("ER", "random", 4)):
+        predictor = InteractionPredictor(variant, mvae.decoder, mvae.config.latent, hidden=16, key_dim=8)
+        pred, _ = predictor(torch.randn(7, 69), torch.randn(7, NUM_EDGES, 6))
+        assert pred.shape == (7, 69)
+
+
+def test_mvae_loss_decreases_over_a_few_steps(clips):
+    torch.manual_seed(0)
+    config = MVAEConfig(steps=40, lr=3e-3, teacher_fraction=1.0, **{**TINY_MVAE, "checkpoint_every": 100})
+    _, history = train_mvae(sequences_from_clips(clips), config, progress=False)
+    losses = [h["loss"] for h in history]
+    assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:5])
+
+
+def test_resumed_mvae_training_restores_step_optimiser_and_continues_identically(tmp_path, clips):
+    seqs = sequences_from_clips(clips)
+    # autoregressive from the start, so the sampling schedule does not depend on the total steps
+    tiny = dict(TINY_MVAE, teacher_fraction=0.0, ramp_fraction=0.0)
+    full, _ = train_mvae(seqs, MVAEConfig(steps=6, **tiny), tmp_path / "a.pt", progress=False)
+    train_mvae(seqs, MVAEConfig(steps=4, **tiny), tmp_path / "b.pt", progress=False)
+    resumed, history = train_mvae(seqs, MVAEConfig(steps=6, **tiny), tmp_path / "b.pt", resume=True, progress=False)
+    assert [h["step"] for h in history] == [1, 2, 3, 4, 5, 6]
+    state = torch.load(tmp_path / "b.pt", weights_only=True)
+    assert state["step"] == 6
+    assert all(int(s["step"]) == 6 for s in state["optimiser"]["state"].values())
+    for a, b in zip(full.state_dict().values(), resumed.state_dict().values()):
+        torch.testing.assert_close(a, b)
+
+
+def test_embed_cli_writes_eig_with_the_full_graph_features_at_the_selected_edges(tmp_path, clips, tiny_mvae_path):
+    from train.embed import main
+
+    clip_path = clips[0].save(tmp_path / "clip.npz")
+    main(["--clip", str(clip_path), "--mvae", str(tiny_mvae_path), "--edges", "3", "--quick",
+          "--iterations", "3", "--out", str(tmp_path / "run")])
+    eig = load_eig(tmp_path / "run" / "eig.npz")
+    assert eig.edge_index.shape == (clips[0].num_frames, 3, 2)
+    assert np.all(eig.edge_index[:, 0] == 0)
+    pos = clips[0].positions.astype(np.float64)
+    want = np.empty(eig.features.shape)
+    for t in range(eig.num_frames):
+        for m, (i, j) in enumerate(eig.edge_index[t]):
+            a, b = pos[t, 0, i], pos[t, 1, j]
+            want[t, m] = np.concatenate([b - a, (a + b) / 2])
+    np.testing.assert_allclose(eig.features, want, atol=1e-5)
+    assert (tmp_path / "run" / "selected_edges.png").stat().st_size > 1000
+
+
+def test_evaluate_cli_scores_every_variant_and_writes_plots(tmp_path, clips, tiny_mvae_path):
+    import json
+
+    from train.embed import main
+
+    clip_path = clips[1].save(tmp_path / "clip.npz")
+    main(["evaluate", "--clip", str(clip_path), "--mvae", str(tiny_mvae_path), "--quick", "--iterations", "2",
+          "--starts", "4", "--frames", "3", "--out", str(tmp_path / "eval")])
+    result = json.loads((tmp_path / "eval" / "ablation.json").read_text())
+    for name in ("E0", "E1", "E4", "E8", "EF", "ER"):
+        assert np.isfinite(result[name]) and result[name] > 0
+        assert len(result["curves"][name]) == 3
+    assert np.isclose(sum(map(sum, result["regions"]["E4"])), 1.0)
+    for png in ("ablation.png", "region_heatmap.png"):
+        assert (tmp_path / "eval" / png).stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["train.embed", "--scene", "no_such_scene", "--out", "unused"], "no_such_scene"),
+        (["train.embed", "--edges", "0", "--out", "unused"], "--edges"),
+        (["train.mvae", "--steps", "0", "--out", "unused"], "--steps"),
+    ],
+)
+def test_bad_input_gives_one_line_and_exit_2(tmp_path, args, message):
+    run = subprocess.run([sys.executable, "-m", *args], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0]
+    assert not (REPO / "unused").exists()
