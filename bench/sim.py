@@ -3,12 +3,17 @@
 Steps N worlds of one agent pair with zero actions (PD targets at the neutral pose) and reports
 world-steps per second (one world advanced by one sim step of 1/120 s), in the same run as the same
 pair composed into one C MuJoCo model (``mujoco.MjSpec.attach``) stepped by ``mujoco.rollout`` with one
-thread and with every core. Also measured: the full environment step (reward and observations
-included), two Newton half-batches in two threads and in two processes, the PD tracking error after
-1 s (against the targets, and against C MuJoCo from the same start), and where Newton's step spends
-its time (per-kernel wall time and launches per step).
+thread and with every core. Newton runs on ``--device`` (cpu, or cuda through a captured CUDA graph of
+two steps); C MuJoCo always runs on the CPU. ``--solver-options`` (JSON) changes the solver on both
+sides alike (same model, same dt, same solver settings), so the ratio compares like with like.
+Also measured: the full environment step (reward and observations included), Newton half-batches in
+two threads and in ``--processes`` processes (CPU only), the PD tracking error after ``--seconds``
+(against the targets, and against C MuJoCo from the same start), and where Newton's step spends its
+time (per-kernel wall time and launches per step, CPU only).
 
     python -m bench.sim --agents humanoid,humanoid --worlds 64 --seconds 5 --json out/sim.json
+    python -m bench.sim --device cuda --worlds 4096 --json out/sim_cuda.json
+    python -m bench.sim --solver-options '{"solver": "cg", "iterations": 6}' --seconds 1
     python -m bench.sim --sweep --seconds 0.5 --json out/sim_sweep.json   # every pairing, N = 1 ... 1024
 """
 
@@ -16,10 +21,12 @@ from __future__ import annotations
 
 import argparse
 import collections
+import inspect
 import itertools
 import json
 import multiprocessing as mp
 import os
+import queue as queue_module
 import sys
 import threading
 import time
@@ -30,42 +37,84 @@ import torch
 from buddy_warp.atomic import write_text_atomic
 from buddy_warp.embodiments import EMBODIMENT_NAMES, Embodiment, get_embodiment
 from buddy_warp.errors import BuddyError, report_errors
+from buddy_warp.world import DEFAULT_SOLVER_OPTIONS
 
 SIM_DT = 1.0 / 120.0
-SOLVER_OPTIONS = {"njmax": 400, "nconmax": 128}
 SWEEP_WORLDS = (1, 4, 16, 64, 256, 1024)
+#: SolverMuJoCo arguments that are also fields of C MuJoCo's ``mjOption`` (applied to both sides);
+#: string values map to MuJoCo's enums. Others (njmax, nconmax, ...) size Newton's buffers only.
+_MJ_ENUMS = {
+    "solver": {"cg": 1, "newton": 2},
+    "cone": {"pyramidal": 0, "elliptic": 1},
+    "integrator": {"euler": 0, "rk4": 1, "implicit": 2, "implicitfast": 3},
+    "jacobian": {"dense": 0, "sparse": 1, "auto": 2},
+}
+_MJ_OPTIONS = ("solver", "cone", "integrator", "jacobian", "iterations", "ls_iterations", "tolerance", "ls_tolerance", "impratio")
 
 
-def _newton_batch(agents: tuple[str, str], worlds: int):
+def _newton_batch(agents: tuple[str, str], worlds: int, device: str = "cpu", options: dict | None = None):
     """(model, solver, state_0, state_1, control, world) of ``worlds`` worlds at the neutral pose."""
     import newton
 
     from buddy_warp.world import build_pair_world
 
-    world = build_pair_world((get_embodiment(agents[0]), get_embodiment(agents[1])), worlds, "cpu")
+    world = build_pair_world((get_embodiment(agents[0]), get_embodiment(agents[1])), worlds, device)
     model = world.model
     s0, s1, control = model.state(), model.state(), model.control()
     newton.eval_fk(model, model.joint_q, model.joint_qd, s0)
-    solver = newton.solvers.SolverMuJoCo(model, **SOLVER_OPTIONS)
+    solver = newton.solvers.SolverMuJoCo(model, **{**DEFAULT_SOLVER_OPTIONS, **(options or {})})
     return model, solver, s0, s1, control, world
 
 
-def newton_rate(agents: tuple[str, str], worlds: int, steps: int, warmup: int = 4) -> dict:
-    """World-steps/s of the bare Newton batch, and the hinge tracking error after ``steps``."""
+class PairStepper:
+    """Advances a batch two sim steps at a time (state_0 -> state_1 -> state_0, so the result is
+    always in ``state_0``). On a CUDA device the two steps are one captured CUDA graph: what is timed
+    is then the GPU's work, not Python's launch loop; on the CPU Warp runs each launch synchronously
+    and there is nothing to capture."""
+
+    def __init__(self, solver, state_0, state_1, control, device: str) -> None:
+        import warp as wp
+
+        self.solver, self.state_0, self.state_1, self.control = solver, state_0, state_1, control
+        self.graph = None
+        self.capture_error = None
+        if wp.get_device(device).is_cuda:
+            self._two_steps()  # compiles every kernel before the capture
+            try:
+                with wp.ScopedCapture(device=device) as capture:
+                    self._two_steps()
+                self.graph = capture.graph
+            except Exception as e:  # not capturable: time the launch loop instead, and say so
+                self.capture_error = f"{type(e).__name__}: {e}"
+
+    def _two_steps(self) -> None:
+        self.solver.step(self.state_0, self.state_1, self.control, None, SIM_DT)
+        self.solver.step(self.state_1, self.state_0, self.control, None, SIM_DT)
+
+    def run(self, steps: int) -> None:
+        """Advance by ``steps`` (even) sim steps and wait for the device."""
+        import warp as wp
+
+        for _ in range(steps // 2):
+            if self.graph is not None:
+                wp.capture_launch(self.graph)
+            else:
+                self._two_steps()
+        wp.synchronize()
+
+
+def newton_rate(agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None) -> dict:
+    """World-steps/s of the bare Newton batch, and the hinge tracking error after ``steps`` (even)."""
     import warp as wp
 
-    _, solver, s0, s1, control, world = _newton_batch(agents, worlds)
-    for _ in range(warmup):
-        solver.step(s0, s1, control, None, SIM_DT)
-        s0, s1 = s1, s0
+    _, solver, s0, s1, control, world = _newton_batch(agents, worlds, device, options)
+    stepper = PairStepper(solver, s0, s1, control, device)
+    stepper.run(4)  # warm-up (and, on CPU, the first launches of every kernel)
     start = time.perf_counter()
-    for _ in range(steps):
-        solver.step(s0, s1, control, None, SIM_DT)
-        s0, s1 = s1, s0
-    wp.synchronize()
+    stepper.run(steps)
     elapsed = time.perf_counter() - start
-    q = wp.to_torch(s0.joint_q).view(worlds, -1)
-    target = wp.to_torch(control.joint_target_q).view(worlds, -1)
+    q = wp.to_torch(s0.joint_q).view(worlds, -1).cpu()
+    target = wp.to_torch(control.joint_target_q).view(worlds, -1).cpu()
     errors = []
     for slot in world.agents:
         position = torch.as_tensor(~slot.embodiment.velocity_controlled)
@@ -74,6 +123,8 @@ def newton_rate(agents: tuple[str, str], worlds: int, steps: int, warmup: int = 
     return {
         "world_steps_per_s": worlds * steps / elapsed,
         "seconds": elapsed,
+        "cuda_graph": stepper.graph is not None,
+        "cuda_graph_error": stepper.capture_error,
         "tracking_error_max_rad": float(err.max()),
         "tracking_error_mean_rad": float(err.mean()),
         "final_joint_q": q[0].numpy().astype(np.float64),
@@ -96,19 +147,23 @@ def _stand_graph():
     return EmbeddedGraph.from_edges(clip, np.broadcast_to(edges, (frames, 4, 2)).copy())
 
 
-def env_rate(agents: tuple[str, str], worlds: int, steps: int) -> dict:
+def env_rate(agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None) -> dict:
     """Sim world-steps/s of ``InteractionEnv.step`` (physics, reward, observations, resets)."""
+    import warp as wp
+
     from buddy_warp.env import InteractionEnv
 
-    env = InteractionEnv(agents, _stand_graph(), worlds, "cpu", seed=0, episode_seconds=5.0)
+    env = InteractionEnv(agents, _stand_graph(), worlds, device, seed=0, episode_seconds=5.0, solver_options=options)
     env.reset()
-    zero = [torch.zeros(worlds, n) for n in env.action_dims]
+    zero = [torch.zeros(worlds, n, device=device) for n in env.action_dims]
     for _ in range(2):
         env.step(zero)
     policy_steps = max(1, steps // env.decimation)
+    wp.synchronize()
     start = time.perf_counter()
     for _ in range(policy_steps):
         env.step(zero)
+    wp.synchronize()
     elapsed = time.perf_counter() - start
     return {"world_steps_per_s": worlds * policy_steps * env.decimation / elapsed, "policy_steps_per_s": worlds * policy_steps / elapsed}
 
@@ -122,7 +177,7 @@ def _step_batch(batch: list, steps: int) -> None:
     batch[1], batch[2] = s0, s1
 
 
-def threads_rate(agents: tuple[str, str], worlds: int, steps: int, parts: int = 2) -> dict:
+def threads_rate(agents: tuple[str, str], worlds: int, steps: int, options: dict | None = None, parts: int = 2) -> dict:
     """World-steps/s of ``parts`` batches of ``worlds / parts`` worlds stepped by ``parts`` Python
     threads at once. Warp calls a CPU kernel through ctypes, which releases the GIL while the kernel
     runs, so the threads could overlap except for the Python side of each launch. The batches are
@@ -131,7 +186,7 @@ def threads_rate(agents: tuple[str, str], worlds: int, steps: int, parts: int = 
     so ``measure`` runs this in a child process and records the crash."""
     batches = []
     for _ in range(parts):
-        _, solver, s0, s1, control, _ = _newton_batch(agents, worlds // parts)
+        _, solver, s0, s1, control, _ = _newton_batch(agents, worlds // parts, "cpu", options)
         batch = [solver, s0, s1, control]
         _step_batch(batch, 3)
         batches.append(batch)
@@ -170,35 +225,72 @@ def in_child_process(fn_name: str, *args) -> dict:
     return queue.get()
 
 
-def _process_worker(agents, worlds, steps, barrier, queue):
-    torch.set_num_threads(1)
-    import warp as wp
-
-    wp.config.quiet = True
-    _, solver, s0, s1, control, _ = _newton_batch(agents, worlds)
-    for _ in range(3):
-        solver.step(s0, s1, control, None, SIM_DT)
-        s0, s1 = s1, s0
-    barrier.wait()
-    start = time.time()
-    for _ in range(steps):
-        solver.step(s0, s1, control, None, SIM_DT)
-        s0, s1 = s1, s0
-    queue.put((start, time.time()))
+_PROCESS_TIMEOUT_S = 900.0  # build + compile + warm-up + the timed steps of one process, at most
 
 
-def processes_rate(agents: tuple[str, str], worlds: int, steps: int, parts: int = 2) -> dict:
-    """World-steps/s of ``parts`` processes, each stepping its own share of the worlds."""
+def _process_worker(index: int, agents, worlds: int, steps: int, options: dict, barrier, queue) -> None:
+    """One process of ``processes_rate``: build and warm up its own batch, wait for the others, time
+    ``steps`` steps, send (index, worlds, start, end) or (index, "error", message)."""
+    try:
+        torch.set_num_threads(1)
+        import warp as wp
+
+        wp.config.quiet = True
+        _, solver, s0, s1, control, _ = _newton_batch(agents, worlds, "cpu", options)
+        stepper = PairStepper(solver, s0, s1, control, "cpu")
+        stepper.run(4)
+        barrier.wait(timeout=_PROCESS_TIMEOUT_S)
+        start = time.monotonic()  # CLOCK_MONOTONIC: one clock for every process of the machine
+        stepper.run(steps)
+        queue.put((index, worlds, start, time.monotonic()))
+    except BaseException as e:  # the parent reports it; a broken barrier releases the others
+        barrier.abort()
+        queue.put((index, "error", f"{type(e).__name__}: {e}"))
+
+
+def processes_rate(agents: tuple[str, str], worlds: int, steps: int, options: dict | None = None, parts: int = 2) -> dict:
+    """World-steps/s of ``parts`` processes, each stepping its own share of the ``worlds`` (the shares
+    differ by at most one world) from a common start (a barrier after every process has built,
+    compiled and warmed up its batch). Combined rate: all world-steps over the span from the first
+    start to the last end; ``overlap`` is the fraction of that span in which all ran at once (1.0:
+    truly in parallel). A crashed or failing process gives {"crashed": ...} instead of hanging."""
     ctx = mp.get_context("spawn")
     barrier, queue = ctx.Barrier(parts), ctx.Queue()
-    procs = [ctx.Process(target=_process_worker, args=(agents, worlds // parts, steps, barrier, queue)) for _ in range(parts)]
+    shares = [worlds // parts + (1 if i < worlds % parts else 0) for i in range(parts)]
+    procs = [
+        ctx.Process(target=_process_worker, args=(i, agents, n, steps, dict(options or {}), barrier, queue))
+        for i, n in enumerate(shares)
+    ]
     for p in procs:
         p.start()
-    spans = [queue.get() for _ in procs]
+    results, failures = [], []
+    deadline = time.monotonic() + _PROCESS_TIMEOUT_S
+    while len(results) + len(failures) < parts and time.monotonic() < deadline:
+        try:
+            item = queue.get(timeout=1.0)
+        except queue_module.Empty:  # has a process died without reporting (a segfault)?
+            dead = [i for i, p in enumerate(procs) if p.exitcode not in (None, 0)]
+            if dead:
+                failures.append(f"process {dead[0]} exited with code {procs[dead[0]].exitcode}")
+                break
+            continue
+        (failures if item[1] == "error" else results).append(item)
     for p in procs:
-        p.join()
-    elapsed = max(s[1] for s in spans) - min(s[0] for s in spans)
-    return {"world_steps_per_s": (worlds // parts) * parts * steps / elapsed, "parts": parts}
+        p.join(timeout=5.0)
+        if p.is_alive():
+            p.terminate()
+            p.join()
+    if failures or len(results) < parts:
+        return {"crashed": "; ".join(str(f) for f in failures) or "timed out", "parts": parts}
+    first, last = min(r[2] for r in results), max(r[3] for r in results)
+    overlap = max(0.0, min(r[3] for r in results) - max(r[2] for r in results)) / (last - first)
+    return {
+        "world_steps_per_s": sum(r[1] for r in results) * steps / (last - first),
+        "parts": parts,
+        "worlds_per_process": shares,
+        "per_process_world_steps_per_s": [r[1] * steps / (r[3] - r[2]) for r in sorted(results)],
+        "overlap": overlap,
+    }
 
 
 # ----------------------------------------------------------------------------- C MuJoCo
@@ -231,12 +323,23 @@ def mujoco_pair_model(embodiments: tuple[Embodiment, Embodiment]):
     return model, np.concatenate(qpos), ctrl
 
 
-def mujoco_c_rate(agents: tuple[str, str], worlds: int, steps: int, threads: int) -> dict:
+def apply_solver_options(model, options: dict) -> None:
+    """Set the ``options`` that C MuJoCo has (``_MJ_OPTIONS``) on ``model.opt``, as Newton sets them."""
+    for key in _MJ_OPTIONS:
+        if key in options:
+            value = options[key]
+            if isinstance(value, str):
+                value = _MJ_ENUMS[key][value.lower()]
+            setattr(model.opt, key, value)
+
+
+def mujoco_c_rate(agents: tuple[str, str], worlds: int, steps: int, threads: int, options: dict | None = None) -> dict:
     """World-steps/s of ``mujoco.rollout`` of ``worlds`` copies for ``steps`` steps on ``threads`` threads."""
     import mujoco
     from mujoco import rollout
 
     model, qpos, ctrl = mujoco_pair_model((get_embodiment(agents[0]), get_embodiment(agents[1])))
+    apply_solver_options(model, options or {})
     data = mujoco.MjData(model)
     data.qpos[:] = qpos
     data.ctrl[:] = ctrl
@@ -268,12 +371,12 @@ def _newton_coords_from_qpos(qpos: np.ndarray, embodiments: tuple[Embodiment, Em
 # ----------------------------------------------------------------------------- profile
 
 
-def kernel_profile(agents: tuple[str, str], worlds: int, steps: int = 10, top: int = 12) -> dict:
+def kernel_profile(agents: tuple[str, str], worlds: int, steps: int = 10, top: int = 12, options: dict | None = None) -> dict:
     """Where one Newton step's time goes: wall time and launches per step of each kernel (Warp CPU
     launches run synchronously, so timing the launch call times the kernel plus its launch cost)."""
     import warp as wp
 
-    _, solver, s0, s1, control, _ = _newton_batch(agents, worlds)
+    _, solver, s0, s1, control, _ = _newton_batch(agents, worlds, "cpu", options)
     for _ in range(3):
         solver.step(s0, s1, control, None, SIM_DT)
         s0, s1 = s1, s0
@@ -318,19 +421,36 @@ def kernel_profile(agents: tuple[str, str], worlds: int, steps: int = 10, top: i
 # ----------------------------------------------------------------------------- the run
 
 
-def measure(agents: tuple[str, str], worlds: int, seconds: float, full: bool) -> dict:
-    """One row: Newton and C MuJoCo on ``worlds`` worlds for ``seconds`` of simulated time."""
-    steps = max(2, int(round(seconds / SIM_DT)))
+def measure(
+    agents: tuple[str, str],
+    worlds: int,
+    seconds: float,
+    full: bool,
+    device: str = "cpu",
+    options: dict | None = None,
+    processes: int = 2,
+) -> dict:
+    """One row: Newton (on ``device``) and C MuJoCo (CPU) on ``worlds`` worlds for ``seconds`` of
+    simulated time, both with the solver ``options`` (on top of ``DEFAULT_SOLVER_OPTIONS``)."""
+    options = dict(options or {})
+    steps = 2 * max(1, int(round(seconds / SIM_DT / 2)))  # whole pairs of steps (PairStepper)
     embodiments = (get_embodiment(agents[0]), get_embodiment(agents[1]))
-    newton_result = newton_rate(agents, worlds, steps)
-    c1 = mujoco_c_rate(agents, worlds, steps, threads=1)
+    newton_result = newton_rate(agents, worlds, steps, device, options)
+    c1 = mujoco_c_rate(agents, worlds, steps, threads=1, options=options)
     cores = os.cpu_count() or 1
-    cn = mujoco_c_rate(agents, worlds, steps, threads=cores) if cores > 1 else c1
+    cn = mujoco_c_rate(agents, worlds, steps, threads=cores, options=options) if cores > 1 else c1
     best_c = max(c1["world_steps_per_s"], cn["world_steps_per_s"])
+    on_cpu = device == "cpu"
     row = {
         "agents": list(agents),
         "worlds": worlds,
         "sim_steps": steps,
+        "device": device,
+        "cuda_graph": newton_result["cuda_graph"],
+        "cuda_graph_error": newton_result["cuda_graph_error"],
+        "solver_options": {**DEFAULT_SOLVER_OPTIONS, **options},
+        "options_newton_only": sorted(k for k in {**DEFAULT_SOLVER_OPTIONS, **options} if k not in _MJ_OPTIONS),
+        "load_average_1min": os.getloadavg()[0],
         "world_steps_per_s": newton_result["world_steps_per_s"],
         "tracking_error_max_rad": newton_result["tracking_error_max_rad"],
         "tracking_error_mean_rad": newton_result["tracking_error_mean_rad"],
@@ -352,11 +472,14 @@ def measure(agents: tuple[str, str], worlds: int, seconds: float, full: bool) ->
             ]
         )
         row["hinge_difference_to_mujoco_c_max_rad"] = float(np.abs(c_coords[hinge] - n_coords[hinge]).max())
-        row["env_step"] = env_rate(agents, worlds, steps)
-        if cores > 1 and worlds >= 2:
-            row["two_threads"] = in_child_process("threads_rate", agents, worlds, steps)
-            row["two_processes"] = processes_rate(agents, worlds, steps)
-        row["profile"] = kernel_profile(agents, worlds)
+        row["env_step"] = env_rate(agents, worlds, steps, device, options)
+        if on_cpu and cores > 1 and worlds >= 2:
+            row["two_threads"] = in_child_process("threads_rate", agents, worlds, steps, options)
+        if on_cpu and processes > 1 and worlds >= processes:
+            row["processes"] = processes_rate(agents, worlds, steps, options, parts=processes)
+            row["ratio_processes_to_mujoco_c"] = row["processes"].get("world_steps_per_s", 0.0) / best_c
+        if on_cpu:
+            row["profile"] = kernel_profile(agents, worlds, options=options)
     return row
 
 
@@ -368,11 +491,15 @@ def print_table(rows: list[dict]) -> None:
             f"{r['baseline']['mujoco_c_world_steps_per_s']:>14.0f} {r['ratio_newton_to_mujoco_c']:>6.2f} "
             f"{r['tracking_error_max_rad']:>10.4f}"
         )
-        for key in ("env_step", "two_threads", "two_processes"):
+        for key in ("env_step", "two_threads", "processes"):
             if key in r and "crashed" in r[key]:
-                print(f"    {key:<14} crashed (exit code {r[key]['crashed']})")
+                print(f"    {key:<14} crashed ({r[key]['crashed']})")
             elif key in r:
-                print(f"    {key:<14} {r[key]['world_steps_per_s']:>10.0f} world-steps/s")
+                extra = ""
+                if key == "processes":
+                    p = r[key]
+                    extra = f" ({p['parts']} processes, overlap {p['overlap']:.2f}, ratio {r['ratio_processes_to_mujoco_c']:.2f})"
+                print(f"    {key:<14} {r[key]['world_steps_per_s']:>10.0f} world-steps/s{extra}")
         if "hinge_difference_to_mujoco_c_max_rad" in r:
             print(f"    hinge difference to C MuJoCo after {r['sim_steps']} steps: {r['hinge_difference_to_mujoco_c_max_rad']:.4f} rad")
         if "profile" in r:
@@ -380,6 +507,26 @@ def print_table(rows: list[dict]) -> None:
             print(f"    profile: {p['ms_per_step']:.1f} ms/step, {p['launches_per_step']:.0f} launches/step, {p['ms_in_launches_per_step']:.1f} ms in launches")
             for k in p["top_kernels"]:
                 print(f"      {k['ms_per_step']:7.2f} ms  {k['launches_per_step']:5.1f}x  {k['kernel']}")
+
+
+def parse_solver_options(text: str) -> dict:
+    """``--solver-options`` JSON -> dict of SolverMuJoCo keyword arguments (BuddyError if not)."""
+    import newton
+
+    try:
+        options = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise BuddyError(f"--solver-options is not JSON ({e}): {text!r}") from None
+    if not isinstance(options, dict):
+        raise BuddyError(f"--solver-options must be a JSON object, got {text!r}")
+    known = set(inspect.signature(newton.solvers.SolverMuJoCo.__init__).parameters) - {"self", "model"}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise BuddyError(f"--solver-options: unknown SolverMuJoCo option(s) {unknown}; known: {sorted(known)}")
+    for key, value in options.items():
+        if key in _MJ_ENUMS and isinstance(value, str) and value.lower() not in _MJ_ENUMS[key]:
+            raise BuddyError(f"--solver-options: {key}={value!r}, expected one of {sorted(_MJ_ENUMS[key])}")
+    return options
 
 
 def parse_agents(text: str) -> tuple[str, str]:
@@ -399,6 +546,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=1.0, help="simulated seconds per measurement")
     parser.add_argument("--sweep", action="store_true", help=f"every pairing and N in {SWEEP_WORLDS} (no extras)")
     parser.add_argument("--max-worlds", type=int, default=max(SWEEP_WORLDS), help="largest N of the sweep")
+    parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="where Newton runs (C MuJoCo: CPU)")
+    parser.add_argument("--solver-options", default="{}", help="JSON of SolverMuJoCo options, applied to C MuJoCo too")
+    parser.add_argument("--processes", type=int, default=2, help="Newton processes of the split-batch measurement (CPU; 0: skip)")
     parser.add_argument("--json", default=None, help="write the results here (atomically)")
     args = parser.parse_args(argv)
     if args.worlds < 1 or args.seconds <= 0:
@@ -407,6 +557,9 @@ def main(argv: list[str] | None = None) -> int:
     import warp as wp
 
     wp.config.quiet = True
+    if args.device == "cuda" and not wp.is_cuda_available():
+        raise BuddyError("--device cuda: Warp finds no CUDA device on this machine")
+    options = parse_solver_options(args.solver_options)
     from tqdm import tqdm
 
     if args.sweep:
@@ -414,10 +567,13 @@ def main(argv: list[str] | None = None) -> int:
         jobs = [(p, n, False) for p in pairs for n in SWEEP_WORLDS if n <= args.max_worlds]
     else:
         jobs = [(parse_agents(args.agents), args.worlds, True)]
-    rows = [measure(agents, n, args.seconds, full) for agents, n, full in tqdm(jobs, desc="bench.sim", file=sys.stderr)]
+    rows = [
+        measure(agents, n, args.seconds, full, args.device, options, args.processes)
+        for agents, n, full in tqdm(jobs, desc="bench.sim", file=sys.stderr)
+    ]
     print_table(rows)
     if args.json:
-        report = {"sim_dt": SIM_DT, "cpu_count": os.cpu_count(), "rows": rows}
+        report = {"sim_dt": SIM_DT, "device": args.device, "cpu_count": os.cpu_count(), "rows": rows}
         write_text_atomic(args.json, json.dumps(report, indent=2, default=float))
     return 0
 

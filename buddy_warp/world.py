@@ -23,6 +23,21 @@ from buddy_warp.errors import BuddyError
 #: episode places the agents itself.
 TEMPLATE_SPACING = 2.0
 
+#: SolverMuJoCo settings of a pair world (``InteractionEnv(solver_options=...)`` overrides them).
+#: Only the constraint buffers differ from MuJoCo's defaults. Two standing humanoids already give
+#: ~68 contact candidates and ~128 constraint rows per world (32 foot contacts x 4 pyramid rows),
+#: so ``nconmax`` 64 drops foot contacts (measured: tracking error 0.041 -> 0.058 rad); 128 contacts /
+#: 400 rows leave room for bodies on the floor and for the agents touching each other.
+#: The solver stays at MuJoCo's defaults (Newton solver, pyramidal cone, implicitfast, 100 iterations,
+#: tolerance 1e-8), measured on the 2-core CPU with the humanoid pair at 64 worlds, interleaved with
+#: C MuJoCo under the same settings: the Newton solver converges in ~1 iteration a step, so capping
+#: ``iterations``/``ls_iterations`` or loosening ``tolerance`` saves nothing; CG takes 8-17 iterations
+#: and is slower; the elliptic cone is ~25% slower; ``euler`` goes NaN (the PD damping needs the
+#: implicit integration); a dense Jacobian is refused for nv > 60. What dominates is not an option:
+#: the dense Cholesky of the world's 138 x 138 constraint Hessian (twice a step) and one launch per
+#: dof of tree depth in the sparse inertia factorisation.
+DEFAULT_SOLVER_OPTIONS: dict = {"njmax": 400, "nconmax": 128}
+
 
 @dataclass(frozen=True)
 class AgentSlot:
