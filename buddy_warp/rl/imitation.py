@@ -1,0 +1,103 @@
+"""Low-level pretraining task: each character of a same-body pair tracks its own reference motion.
+
+Wraps an ``InteractionEnv`` whose two agents share one embodiment and whose clip is the body's
+motion library (e.g. the IK-retargeted demonstrations, ``reference_q [2, T, coords]``: character a
+tracks person a). It presents the runner's env interface with, per character, the observation
+``[own proprioception (proprio_dim), privileged reference (reference_dim)]``: the reference is the
+future target joint positions (relative to the neutral pose) and the future reference root position
+and heading in the character's heading frame, at ``future_frames`` ahead. The privileged part feeds
+the encoder of ``PrivilegedImitationPolicy`` and is discarded with it after pretraining.
+
+Reward per world: the mean over both characters of
+``0.6 exp(-w_joint * mean_j (q_j - q_ref_j)^2) + 0.4 exp(-w_root * |root_xy - ref_root_xy|^2)``
+at the frame the env's reward used. (In a world that ends at this step the env has already reset it,
+so that one reward reads the new episode's first state.)
+"""
+
+from __future__ import annotations
+
+import torch
+
+from buddy_warp.embodiments import ROOT_COORDS
+from buddy_warp.env import InteractionEnv, rotate_z, yaw_of
+
+
+def proprioceptive_dims(env: InteractionEnv) -> tuple[int, int]:
+    """Length of the own-body prefix of each agent's observation: root height (1), root rotation
+    columns (6), root linear and angular velocity (6), joint positions and velocities (2 x actions)."""
+    return tuple(13 + 2 * a for a in env.action_dims)  # type: ignore[return-value]
+
+
+class MotionImitationTask:
+    """Runner-compatible env: ``obs_dims``, ``action_dims``, ``critic_obs_dim``, ``reset``, ``step``."""
+
+    def __init__(
+        self,
+        env: InteractionEnv,
+        reference_q: torch.Tensor,
+        future_frames: tuple[int, ...] = (1, 5, 10),
+        w_joint: float = 4.0,
+        w_root: float = 4.0,
+    ) -> None:
+        if env.agent_names[0] != env.agent_names[1]:
+            raise ValueError("the imitation task trains one body: both agents must share the embodiment")
+        self.env = env
+        self.num_worlds = env.num_worlds
+        self.reference_q = reference_q.to(env.device, torch.float32)  # [2, T, coords]
+        if self.reference_q.shape[1] != env.num_frames:
+            raise ValueError(f"reference has {self.reference_q.shape[1]} frames, the clip {env.num_frames}")
+        self.future = torch.as_tensor(future_frames, dtype=torch.int64, device=env.device)
+        self.w_joint, self.w_root = w_joint, w_root
+        self.proprio_dim = proprioceptive_dims(env)[0]
+        action_dim = env.action_dims[0]
+        self.reference_dim = len(future_frames) * (action_dim + 3 + 2)
+        self.obs_dims = (self.proprio_dim + self.reference_dim,) * 2
+        self.action_dims = env.action_dims
+        self.critic_obs_dim = sum(self.obs_dims)
+        self._position = env._per_agent[0]["position"]  # [A] 1 where the dof is position-driven
+        self._neutral = env._per_agent[0]["neutral_q"][ROOT_COORDS:]
+
+    def _reference_joints(self, a: int, frames: torch.Tensor) -> torch.Tensor:
+        """Target joint positions of character a at frames [W, F] -> [W, F, A] (0 for wheels)."""
+        q = self.reference_q[a][frames]  # [W, F, coords]
+        return (q[..., ROOT_COORDS:] - self._neutral) * self._position
+
+    def _observe(self, obs: dict) -> dict:
+        env = self.env
+        frames = (env.frame.long()[:, None] + self.future).clamp_max(env.num_frames - 1)  # [W, F]
+        out = []
+        for a in range(2):
+            agent_q = env.agent_joint_q(a)
+            root_xy, root_yaw = agent_q[:, :2], yaw_of(agent_q[:, 3:7])
+            ref = self.reference_q[a][frames]  # [W, F, coords]
+            cos, sin = torch.cos(-root_yaw)[:, None], torch.sin(-root_yaw)[:, None]
+            rel = torch.cat((ref[..., :2] - root_xy[:, None], ref[..., 2:3]), dim=-1)
+            rel = rotate_z(rel, cos, sin)  # [W, F, 3] in the character's heading frame
+            rel_yaw = yaw_of(ref[..., 3:7]) - root_yaw[:, None]
+            privileged = torch.cat(
+                (self._reference_joints(a, frames), rel, torch.cos(rel_yaw)[..., None], torch.sin(rel_yaw)[..., None]),
+                dim=-1,
+            )
+            out.append(torch.cat((obs["agent"][a][:, : self.proprio_dim], privileged.flatten(1)), dim=1))
+        return {"agent": out, "critic": torch.cat(out, dim=1)}
+
+    def reset(self) -> dict:
+        return self._observe(self.env.reset())
+
+    def tracking_reward(self, frame: torch.Tensor) -> torch.Tensor:
+        """Mean tracking reward of the two characters at reference ``frame`` [W] -> [W]."""
+        rewards = []
+        for a in range(2):
+            q = self.env.agent_joint_q(a)
+            ref = self.reference_q[a][frame.long()]  # [W, coords]
+            joint_err = (((q[:, ROOT_COORDS:] - ref[:, ROOT_COORDS:]) * self._position) ** 2).mean(1)
+            root_err = ((q[:, :2] - ref[:, :2]) ** 2).sum(1)
+            rewards.append(0.6 * torch.exp(-self.w_joint * joint_err) + 0.4 * torch.exp(-self.w_root * root_err))
+        return 0.5 * (rewards[0] + rewards[1])
+
+    def step(self, actions: list[torch.Tensor]):
+        obs, _, done, info = self.env.step(actions)
+        reward = self.tracking_reward(info["frame"])
+        info = dict(info, tracking=reward)
+        return self._observe(obs), reward, done, info
+

@@ -1,0 +1,259 @@
+"""The learning system: PPO learns a small control task, GAE and the normaliser match NumPy,
+the hierarchy shares low levels by morphology, checkpoints round-trip, the transfer CLI works."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from buddy_warp.rl import (
+    HierarchicalActorCritic,
+    OnPolicyRunner,
+    PolicyConfig,
+    PPOConfig,
+    RunnerConfig,
+    RunningNormalizer,
+    compute_gae,
+    evaluate_episodes,
+)
+
+torch.set_num_threads(1)
+
+SMALL_POLICY = PolicyConfig(latent_dim=8, high_level_hidden=(64,), low_level_hidden=(64, 64), critic_hidden=(64, 64))
+
+
+class PointMassPair:
+    """Two point masses in the unit square, each pushed by its action toward its own random goal;
+    reward = minus the mean distance to the goals; 50-step episodes that end by time-out.
+    Same interface as ``buddy_warp.env.InteractionEnv``."""
+
+    obs_dims = (6, 6)
+    action_dims = (2, 2)
+    critic_obs_dim = 12
+
+    def __init__(self, num_worlds: int, seed: int = 0, horizon: int = 50) -> None:
+        self.num_worlds, self.horizon = num_worlds, horizon
+        self.generator = torch.Generator().manual_seed(seed)
+        self.pos = torch.zeros(num_worlds, 2, 2)
+        self.vel = torch.zeros(num_worlds, 2, 2)
+        self.goal = torch.zeros(num_worlds, 2, 2)
+        self.t = torch.zeros(num_worlds, dtype=torch.long)
+
+    def _reset(self, mask: torch.Tensor) -> None:
+        n = int(mask.sum())
+        self.pos[mask] = torch.rand(n, 2, 2, generator=self.generator) * 2 - 1
+        self.goal[mask] = torch.rand(n, 2, 2, generator=self.generator) * 2 - 1
+        self.vel[mask] = 0.0
+        self.t[mask] = 0
+
+    def _obs(self) -> dict:
+        per = torch.cat([self.pos, self.vel, self.goal], dim=-1)
+        return {"agent": [per[:, 0], per[:, 1]], "critic": per.reshape(self.num_worlds, -1)}
+
+    def reset(self) -> dict:
+        self._reset(torch.ones(self.num_worlds, dtype=torch.bool))
+        return self._obs()
+
+    def step(self, actions: list[torch.Tensor]):
+        self.vel = 0.8 * self.vel + 0.2 * torch.stack(actions, dim=1)
+        self.pos = self.pos + 0.2 * self.vel
+        reward = -(self.pos - self.goal).norm(dim=-1).mean(-1)
+        self.t += 1
+        time_out = self.t >= self.horizon
+        self._reset(time_out)
+        return self._obs(), reward, time_out.clone(), {"time_out": time_out, "r_ic": reward}
+
+
+def make_policy(env) -> HierarchicalActorCritic:
+    return HierarchicalActorCritic(("point", "point"), env.obs_dims, env.action_dims, env.critic_obs_dim, SMALL_POLICY)
+
+
+def test_ppo_learns_point_mass_reaching_far_better_than_zero_action():
+    torch.manual_seed(0)
+    env = PointMassPair(64, seed=0)
+    policy = make_policy(env)
+    runner = OnPolicyRunner(env, policy, PPOConfig(steps_per_iteration=25, learning_rate=1e-3), RunnerConfig(iterations=40))
+    runner.learn(progress=False)
+    zero = evaluate_episodes(PointMassPair(64, seed=7), lambda obs: [torch.zeros(64, 2)] * 2, episodes=64)
+    trained = evaluate_episodes(
+        PointMassPair(64, seed=7),
+        lambda obs: policy.split_actions(policy.act(torch.cat(obs["agent"], -1), deterministic=True).clamp(-1, 1)),
+        episodes=64,
+    )
+    # zero action stays at the start, ~1 m from the goal on average; a reaching policy closes most of it
+    assert zero["r_ic_per_step"] < -0.8
+    assert trained["r_ic_per_step"] > 0.5 * zero["r_ic_per_step"]
+
+
+def gae_reference(rewards, values, dones, time_outs, last_values, gamma, lam):
+    """Float64 NumPy GAE as the forward sum A_t = sum_l (gamma lam)^l delta_{t+l} within the episode."""
+    steps, worlds = rewards.shape
+    adv = np.zeros((steps, worlds))
+    for w in range(worlds):
+        deltas = np.zeros(steps)
+        for t in range(steps):
+            if dones[t, w]:
+                # a time-out is cut, not terminal: the value of the cut state stands in for the future
+                future = gamma * values[t, w] if time_outs[t, w] else 0.0
+            else:
+                future = gamma * (values[t + 1, w] if t + 1 < steps else last_values[w])
+            deltas[t] = rewards[t, w] + future - values[t, w]
+        for t in range(steps):
+            total, factor = 0.0, 1.0
+            for u in range(t, steps):
+                total += factor * deltas[u]
+                if dones[u, w]:
+                    break
+                factor *= gamma * lam
+            adv[t, w] = total
+    return adv, adv + values
+
+
+def test_gae_matches_numpy_reference_with_falls_and_time_outs():
+    rng = np.random.default_rng(3)
+    steps, worlds = 12, 5
+    rewards = rng.normal(size=(steps, worlds))
+    values = rng.normal(size=(steps, worlds))
+    last_values = rng.normal(size=worlds)
+    dones = rng.random((steps, worlds)) < 0.25
+    time_outs = dones & (rng.random((steps, worlds)) < 0.5)
+    assert time_outs.any() and (dones & ~time_outs).any()
+    ref_adv, ref_ret = gae_reference(rewards, values, dones, time_outs, last_values, 0.97, 0.9)
+    adv, ret = compute_gae(*(torch.as_tensor(a) for a in (rewards, values, dones, time_outs, last_values)), 0.97, 0.9)
+    np.testing.assert_allclose(adv.numpy(), ref_adv, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(ret.numpy(), ref_ret, rtol=1e-10, atol=1e-10)
+
+
+def test_normalizer_statistics_match_numpy_over_uneven_batches():
+    rng = np.random.default_rng(1)
+    batches = [rng.normal(loc=3.0, scale=[0.5, 2.0, 7.0], size=(n, 3)) for n in (1, 17, 250, 4)]
+    norm = RunningNormalizer(3)
+    for b in batches:
+        norm.update(torch.as_tensor(b, dtype=torch.float32))
+    everything = np.concatenate(batches).astype(np.float32).astype(np.float64)
+    np.testing.assert_allclose(norm.mean.numpy(), everything.mean(0), rtol=1e-9)
+    np.testing.assert_allclose(norm.var.numpy(), everything.var(0), rtol=1e-9)
+    assert norm.count.item() == len(everything)
+    x = torch.as_tensor(everything[:5], dtype=torch.float32)
+    expected = (everything[:5] - everything.mean(0)) / np.sqrt(everything.var(0) + 1e-8)
+    np.testing.assert_allclose(norm(x).numpy(), expected, rtol=1e-5, atol=1e-5)
+
+
+def test_same_morphology_characters_share_one_low_level_and_different_ones_do_not():
+    same = HierarchicalActorCritic(("stretch", "stretch"), (10, 10), (4, 4), 30, SMALL_POLICY)
+    assert same.low_level_of(0) is same.low_level_of(1)
+    assert same.low_level_of(0).net[0].weight is same.low_level_of(1).net[0].weight
+    assert len(same.low_level) == 1
+    mixed = HierarchicalActorCritic(("humanoid", "go2ar"), (12, 9), (5, 3), 30, SMALL_POLICY)
+    assert mixed.low_level_of(0) is not mixed.low_level_of(1)
+    ids_a = {id(p) for p in mixed.low_level_of(0).parameters()}
+    ids_b = {id(p) for p in mixed.low_level_of(1).parameters()}
+    assert not ids_a & ids_b
+    # the shared module really drives both characters: a gradient from either reaches it
+    obs = torch.randn(3, 20)
+    mean, _ = same.action_mean_and_std(obs)
+    mean[:, 4:].sum().backward()
+    assert same.low_level_of(0).net[-1].weight.grad.abs().sum() > 0
+
+
+def test_checkpoint_resume_restores_iteration_optimizer_and_normalizer(tmp_path):
+    torch.manual_seed(0)
+    env = PointMassPair(16)
+    runner = OnPolicyRunner(env, make_policy(env), PPOConfig(steps_per_iteration=8), RunnerConfig(iterations=2), out_dir=tmp_path)
+    runner.learn(progress=False)
+    assert (tmp_path / "checkpoint.pt").is_file() and (tmp_path / "metrics.csv").is_file()
+    resumed = OnPolicyRunner(env, make_policy(env), PPOConfig(steps_per_iteration=8), RunnerConfig(iterations=3), out_dir=tmp_path)
+    resumed.load(tmp_path / "checkpoint.pt")
+    assert resumed.iteration == 2 and resumed.total_steps == runner.total_steps
+    assert resumed.ppo.learning_rate == runner.ppo.learning_rate
+    before = runner.policy.state_dict()
+    for key, value in resumed.policy.state_dict().items():
+        assert torch.equal(value, before[key]), key
+    assert resumed.policy.low_level["point"].obs_normalizer.count.item() == 2 * 8 * 16 * 2
+    old_opt, new_opt = runner.ppo.optimizer.state_dict()["state"], resumed.ppo.optimizer.state_dict()["state"]
+    assert old_opt.keys() == new_opt.keys() and len(old_opt) > 0
+    for k in old_opt:
+        assert torch.equal(old_opt[k]["exp_avg"], new_opt[k]["exp_avg"])
+        assert torch.equal(old_opt[k]["exp_avg_sq"], new_opt[k]["exp_avg_sq"])
+    resumed.learn(progress=False)
+    assert resumed.iteration == 3
+    assert [row["iteration"] for row in resumed.history] == [1, 2, 3]
+    lines = (tmp_path / "metrics.csv").read_text().splitlines()
+    assert len(lines) == 4 and lines[0].startswith("iteration,")
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--worlds", "0"],
+        ["--scene", "no-such-scene"],
+        ["--agents", "stretch"],
+        ["--agents", "stretch,no-such-body"],
+        ["--iterations", "0"],
+    ],
+)
+def test_transfer_cli_bad_input_is_one_line_and_exit_2(argv, capsys, tmp_path):
+    from train.transfer import main
+
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, "--out", str(tmp_path / "run")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ")
+    assert not (tmp_path / "run").exists()
+
+
+def test_tiny_transfer_run_through_the_real_env_resumes_and_evaluates(tmp_path, monkeypatch):
+    """Once, small: 2 worlds, 1 + 1 iterations of the CLI (the second by --resume), then the evaluation.
+    The graph is the labelled fallback so the test does not train the embedding."""
+    import json
+
+    import scenes
+    import train.transfer as transfer
+    from train.evaluate import evaluate_run
+
+    monkeypatch.setattr(
+        transfer, "scene_eig", lambda scene, seed=0, progress=True: (transfer.fallback_eig(scenes.generate(scene, seed)), "fallback")
+    )
+    out = tmp_path / "run"
+    common = ["--scene", "circling", "--worlds", "2", "--out", str(out), "--no-eval", "--no-progress"]
+    transfer.main([*common, "--iterations", "1"])
+    first = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert first["iteration"] == 1 and first["run"]["agents"] == ["stretch", "stretch"]
+    transfer.main([*common, "--iterations", "2", "--resume"])
+    second = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert second["iteration"] == 2 and [r["iteration"] for r in second["history"]] == [1, 2]
+    assert second["total_steps"] == 2 * 2 * PPOConfig().steps_per_iteration
+    # the optimiser state continued rather than restarted: Adam's step count covers both iterations
+    c = PPOConfig()
+    adam_steps = next(iter(second["optimizer"]["state"].values()))["step"]
+    assert int(adam_steps) == 2 * c.epochs * c.minibatches
+
+    report = evaluate_run(out, episodes=2, json_path=tmp_path / "eval.json")
+    written = json.loads((tmp_path / "eval.json").read_text())
+    assert written["interaction_reward"] == report["interaction_reward"]
+    assert {"policy", "zero_action"} <= set(written["interaction_reward"])
+    for value in written["interaction_reward"].values():
+        assert 0.0 <= value <= 1.0
+    assert (out / "learning_curves.png").is_file()
+
+
+def test_pretrained_low_level_loads_into_the_transfer_hierarchy_and_the_encoder_stays_behind(tmp_path):
+    from buddy_warp.rl.modules import PrivilegedImitationPolicy
+    from train.pretrain import save_low_level
+    from train.transfer import load_pretrained_low_levels
+
+    torch.manual_seed(0)
+    pretrained = PrivilegedImitationPolicy("stretch", 2, 25, 9, 6, 68)
+    pretrained.update_normalizers(torch.randn(40, 68) * 3 + 1, torch.randn(40, 68))
+    save_low_level(tmp_path / "low_level.pt", pretrained, "stretch", iteration=3, tracking=0.5)
+    saved = torch.load(tmp_path / "low_level.pt", weights_only=False)
+    assert not any(key.startswith("encoder") for key in saved["low_level"])
+
+    transfer = HierarchicalActorCritic(("stretch", "go2ar"), (60, 70), (6, 8), 130, low_level_obs_dims=(25, 30))
+    lines = load_pretrained_low_levels(transfer, {"stretch": tmp_path / "low_level.pt", "go2ar": tmp_path / "missing.pt"})
+    assert "loaded" in lines[0] and "from scratch" in lines[1]
+    for key, value in pretrained.low.state_dict().items():
+        assert torch.equal(transfer.low_level["stretch"].state_dict()[key], value), key
+    assert transfer.low_level["stretch"].obs_normalizer.count.item() == 80

@@ -1,0 +1,133 @@
+"""Low-level pretraining of one body: imitate its motion library through a privileged encoder.
+
+``python -m train.pretrain --agent stretch`` retargets the scene library (one clip per scene, joined
+end to end) to the body by IK, then trains, with PPO in a world of two copies of the body (each
+tracking one person), the body's ``LowLevelPolicy`` under a privileged encoder that sees the future
+reference joint targets. The encoder is discarded: ``OUT/low_level.pt`` holds the low level alone
+(parameters, action std, observation statistics), which ``train.transfer`` loads and fine-tunes.
+Short by default (a few minutes); checkpoints every iteration, ``--resume`` continues.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from buddy_warp.atomic import atomic_path
+from buddy_warp.clip import InteractionClip
+from buddy_warp.errors import BuddyError, report_errors
+from buddy_warp.rl import OnPolicyRunner, PPOConfig, RunnerConfig
+from buddy_warp.rl.imitation import MotionImitationTask
+from buddy_warp.rl.modules import PrivilegedImitationPolicy
+from buddy_warp.rl.runner import CHECKPOINT_NAME
+
+DEFAULT_WORLDS = 32
+DEFAULT_MINUTES = 3.0
+
+
+def library_clip(scene_names: list[str]) -> InteractionClip:
+    """One clip per scene (seed 0) joined end to end: the body's motion library.
+
+    Episodes that cross a junction see the reference jump once; they are a small share of the data.
+    """
+    import scenes
+
+    clips = [scenes.generate(name, 0) for name in scene_names]
+    return InteractionClip(
+        positions=np.concatenate([c.positions for c in clips]),
+        fps=clips[0].fps,
+        scene="library",
+        meta={"scenes": list(scene_names)},
+        source=f"scene library ({', '.join(scene_names)})",
+    )
+
+
+def save_low_level(path: Path, policy: PrivilegedImitationPolicy, agent: str, iteration: int, tracking: float) -> None:
+    low = policy.low
+    state = {
+        "agent": agent,
+        "obs_dim": low.obs_dim,
+        "action_dim": low.action_dim,
+        "latent_dim": low.latent_dim,
+        "low_level": low.state_dict(),
+        "iteration": iteration,
+        "tracking_reward": tracking,
+    }
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m train.pretrain", description=__doc__.splitlines()[0])
+    p.add_argument("--agent", required=True, help="embodiment name")
+    p.add_argument("--scenes", default=None, help="comma-separated scenes of the motion library (default all)")
+    p.add_argument("--worlds", type=int, default=DEFAULT_WORLDS)
+    budget = p.add_mutually_exclusive_group()
+    budget.add_argument("--minutes", type=float, default=None, help=f"training time (default {DEFAULT_MINUTES:g})")
+    budget.add_argument("--iterations", type=int, default=None)
+    p.add_argument("--out", default=None, help="output folder (default runs/pretrain-<agent>)")
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+@report_errors
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
+    import scenes
+    from buddy_warp.embodiments import EMBODIMENT_NAMES
+    from train.transfer import check_args, fallback_eig, make_env
+
+    check_args(args)
+    if args.agent not in EMBODIMENT_NAMES:
+        raise BuddyError(f"--agent: unknown embodiment {args.agent!r}; known: {', '.join(EMBODIMENT_NAMES)}")
+    scene_names = list(scenes.SCENE_NAMES) if args.scenes is None else [s.strip() for s in args.scenes.split(",")]
+    for name in scene_names:
+        if name not in scenes.SCENE_NAMES:
+            raise BuddyError(f"--scenes: unknown scene {name!r}; known: {', '.join(scenes.SCENE_NAMES)}")
+    out = Path(args.out or f"runs/pretrain-{args.agent}")
+    checkpoint = out / CHECKPOINT_NAME
+    if checkpoint.is_file() and not args.resume:
+        raise BuddyError(f"{out}: already holds a pretraining run; pass --resume or choose another --out")
+    torch.set_num_threads(1)
+    torch.manual_seed(args.seed)
+    from buddy_warp.retarget import ik_retarget
+
+    clip = library_clip(scene_names)
+    print(f"retargeting {clip.num_frames} library frames to {args.agent} by IK", file=sys.stderr)
+    reference = torch.as_tensor(np.stack([ik_retarget(clip, person, args.agent) for person in range(2)]))
+    # the env needs a graph for its own bookkeeping; pretraining rewards tracking, not the graph
+    env = make_env((args.agent, args.agent), fallback_eig(clip), args.worlds, args.device, args.seed)
+    task = MotionImitationTask(env, reference)
+    policy = PrivilegedImitationPolicy(
+        args.agent, 2, task.proprio_dim, task.reference_dim, env.action_dims[0], task.critic_obs_dim
+    )
+    minutes = args.minutes if args.minutes is not None or args.iterations is not None else DEFAULT_MINUTES
+    runner = OnPolicyRunner(
+        task, policy, PPOConfig(),
+        RunnerConfig(iterations=args.iterations, minutes=None if args.iterations is not None else minutes, seed=args.seed,
+                     extra={"agent": args.agent, "scenes": scene_names, "worlds": args.worlds}),
+        out_dir=out, device=args.device,
+    )
+    if args.resume and checkpoint.is_file():
+        runner.load(checkpoint)
+        print(f"resuming {out} at iteration {runner.iteration}", file=sys.stderr)
+
+    def write_low_level(r: OnPolicyRunner) -> None:
+        save_low_level(out / "low_level.pt", policy, args.agent, r.iteration, r.history[-1]["mean_reward"])
+
+    runner.learn(progress=not args.no_progress, on_iteration=write_low_level)
+    last = runner.history[-1] if runner.history else {}
+    print(f"wrote {out / 'low_level.pt'} (iteration {runner.iteration}, tracking reward "
+          f"{last.get('mean_reward', float('nan')):.3f})",
+          file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
