@@ -27,11 +27,12 @@ from buddy_warp.eig import EmbeddedGraph, load_eig
 from buddy_warp.errors import BuddyError, report_errors
 from buddy_warp.export import write_rrd, write_usd
 from buddy_warp.export.playback import Playback, play_kinematic, playback_of_world, record_env
+from buddy_warp.rl.runner import CHECKPOINT_NAME
+from train.transfer import RUN_NAME, parse_agents
 
 DEFAULT_SCENE = "circling"
 EXPORT_DIR = Path("exports")
-RUN_NAME = "run.json"  # train.transfer's run description
-CHECKPOINT_NAME = "checkpoint.pt"
+
 USD_SUFFIXES = (".usda", ".usdc", ".usd")
 # Seconds of episode beyond the clip, so the env's time limit never cuts a playback short.
 EPISODE_MARGIN_S = 1.0
@@ -52,22 +53,6 @@ def check_output(path: Path, flag: str, suffixes: tuple[str, ...]) -> Path:
     except OSError as exc:
         raise BuddyError(f"{flag} {path}: cannot write there ({exc.strerror or exc})") from None
     return path
-
-
-def parse_agents(text: str | None, scene: str) -> tuple[str, str]:
-    """``"A,B"`` -> two embodiment names (checked); ``None`` -> the scene's default pair."""
-    import scenes
-    from buddy_warp.embodiments import EMBODIMENT_NAMES
-
-    if text is None:
-        return tuple(scenes.default_agents(scene))  # type: ignore[return-value]
-    names = [n.strip() for n in text.split(",")]
-    if len(names) != 2 or not all(names):
-        raise BuddyError(f"--agents {text!r}: expected two embodiment names, e.g. stretch,stretch")
-    for name in names:
-        if name not in EMBODIMENT_NAMES:
-            raise BuddyError(f"--agents: unknown embodiment {name!r}; known: {', '.join(EMBODIMENT_NAMES)}")
-    return names[0], names[1]
 
 
 def read_run(run_dir: Path) -> dict:
