@@ -54,7 +54,8 @@ class MVAEConfig:
         return cls(hidden=128, experts=4, steps=600, batch=64, rollout=4)
 
 
-def _mlp(sizes: list[int]) -> nn.Sequential:
+def mlp(sizes: list[int]) -> nn.Sequential:
+    """Linear layers of ``sizes`` with ELU between them (none after the last)."""
     layers: list[nn.Module] = []
     for i in range(len(sizes) - 1):
         layers.append(nn.Linear(sizes[i], sizes[i + 1]))
@@ -68,7 +69,7 @@ class MixtureOfExpertsDecoder(nn.Module):
 
     def __init__(self, pose_dim: int, latent: int, hidden: int, experts: int, gate_hidden: int):
         super().__init__()
-        self.gate = _mlp([latent + pose_dim, gate_hidden, gate_hidden, experts])
+        self.gate = mlp([latent + pose_dim, gate_hidden, gate_hidden, experts])
         sizes = [(latent + pose_dim, hidden), (latent + hidden, hidden), (latent + hidden, pose_dim)]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
@@ -96,7 +97,7 @@ class MVAE(nn.Module):
     def __init__(self, config: MVAEConfig):
         super().__init__()
         self.config = config
-        self.encoder = _mlp([2 * POSE_DIM, config.hidden, config.hidden, 2 * config.latent])
+        self.encoder = mlp([2 * POSE_DIM, config.hidden, config.hidden, 2 * config.latent])
         self.decoder = MixtureOfExpertsDecoder(
             POSE_DIM, config.latent, config.hidden, config.experts, config.gate_hidden
         )

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from buddy_warp.embedding.mvae import mlp
 from buddy_warp.embedding.pose import POSE_DIM, to_local
 from buddy_warp.skeleton import NUM_JOINTS
 from kernels.interaction_graph import full_graph_features
@@ -87,15 +88,6 @@ ABLATION_VARIANTS: tuple[GraphVariant, ...] = (
 )
 
 
-def _mlp(sizes: list[int]) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for i in range(len(sizes) - 1):
-        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
-        if i < len(sizes) - 2:
-            layers.append(nn.ELU())
-    return nn.Sequential(*layers)
-
-
 @dataclass
 class Selection:
     """What the attention picked. index [N, heads] edge numbers; soft [N, heads, 484] the (Gumbel-)softmax."""
@@ -118,8 +110,8 @@ class EdgeSelector(nn.Module):
         # ends on the noise-free (argmax) selections the graph is read with
         self.noise_scale = 1.0
         learned = heads - 1
-        self.query = _mlp([POSE_DIM, hidden, max(learned, 1) * key_dim])
-        self.key = _mlp([EDGE_DIM, key_dim, key_dim])
+        self.query = mlp([POSE_DIM, hidden, max(learned, 1) * key_dim])
+        self.key = mlp([EDGE_DIM, key_dim, key_dim])
         self.edge_embedding = nn.Parameter(torch.randn(NUM_EDGES, key_dim) * 0.1)
 
     def logits(self, pose: torch.Tensor, graph: torch.Tensor) -> torch.Tensor:
@@ -171,7 +163,7 @@ class InteractionPredictor(nn.Module):
         else:
             fixed = torch.zeros(0, dtype=torch.long)
         self.register_buffer("fixed_edges", fixed)
-        self.graph_encoder = _mlp([POSE_DIM + variant.feature_count * EDGE_DIM, hidden, hidden, latent])
+        self.graph_encoder = mlp([POSE_DIM + variant.feature_count * EDGE_DIM, hidden, hidden, latent])
         self.decoder = decoder
         for p in self.decoder.parameters():
             p.requires_grad_(False)

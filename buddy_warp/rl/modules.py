@@ -61,7 +61,32 @@ class LowLevelPolicy(nn.Module):
         return self.net(torch.cat([normalised_obs, latent], dim=-1))
 
 
-class HierarchicalActorCritic(nn.Module):
+class GaussianActorCritic(nn.Module):
+    """A Gaussian policy over actions and a value function; subclasses give the mean and std, and own
+    ``critic`` and ``critic_normalizer``."""
+
+    critic: nn.Module
+    critic_normalizer: nn.Module
+
+    def action_mean_and_std(self, actor_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        raise NotImplementedError
+
+    def distribution(self, actor_obs: torch.Tensor) -> Normal:
+        mean, std = self.action_mean_and_std(actor_obs)
+        return Normal(mean, std)
+
+    def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        """``critic_obs [N, critic_obs_dim]`` -> ``[N]``."""
+        return self.critic(self.critic_normalizer(critic_obs)).squeeze(-1)
+
+    @torch.no_grad()
+    def act(self, actor_obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        """Actions ``[N, sum(action_dims)]`` (unclipped; the env clips to [-1, 1])."""
+        mean, std = self.action_mean_and_std(actor_obs)
+        return mean if deterministic else torch.normal(mean, std)
+
+
+class HierarchicalActorCritic(GaussianActorCritic):
     """Policy of ``len(morphologies)`` characters; the actor observation is the concatenation of the
     characters' observations ``[N, sum(obs_dims)]`` and the action the concatenation of their actions
     ``[N, sum(action_dims)]``.
@@ -135,22 +160,8 @@ class HierarchicalActorCritic(nn.Module):
             stds.append(low.log_std.exp().expand(obs.shape[0], -1))
         return torch.cat(means, dim=-1), torch.cat(stds, dim=-1)
 
-    def distribution(self, actor_obs: torch.Tensor) -> Normal:
-        mean, std = self.action_mean_and_std(actor_obs)
-        return Normal(mean, std)
 
-    def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
-        """``critic_obs [N, critic_obs_dim]`` -> ``[N]``."""
-        return self.critic(self.critic_normalizer(critic_obs)).squeeze(-1)
-
-    @torch.no_grad()
-    def act(self, actor_obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
-        """Actions ``[N, sum(action_dims)]`` (unclipped; the env clips to [-1, 1])."""
-        mean, std = self.action_mean_and_std(actor_obs)
-        return mean if deterministic else torch.normal(mean, std)
-
-
-class PrivilegedImitationPolicy(nn.Module):
+class PrivilegedImitationPolicy(GaussianActorCritic):
     """Low-level pretraining policy: a privileged encoder per morphology sees a character's future
     reference joint targets and produces its latent; the morphology's ``LowLevelPolicy`` maps the
     character's own observation and that latent to actions. After pretraining only the low level is
@@ -207,15 +218,3 @@ class PrivilegedImitationPolicy(nn.Module):
             means.append(self.low(own, latent))
             stds.append(self.low.log_std.exp().expand(obs.shape[0], -1))
         return torch.cat(means, dim=-1), torch.cat(stds, dim=-1)
-
-    def distribution(self, actor_obs: torch.Tensor) -> Normal:
-        mean, std = self.action_mean_and_std(actor_obs)
-        return Normal(mean, std)
-
-    def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
-        return self.critic(self.critic_normalizer(critic_obs)).squeeze(-1)
-
-    @torch.no_grad()
-    def act(self, actor_obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
-        mean, std = self.action_mean_and_std(actor_obs)
-        return mean if deterministic else torch.normal(mean, std)
