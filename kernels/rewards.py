@@ -74,6 +74,39 @@ def combined_reward(
     return 0.9 * wp.exp(-(w_l * d_l + w_ed * d_ed + w_cp * d_cp)) + 0.1 * wp.exp(-w_far * d_far)
 
 
+@wp.func
+def edge_length_distance(s: wp.vec3, r: wp.vec3, inv_ls: float, inv_lr: float) -> float:
+    """One edge's term of d_l: | |s|/L^ - |r|/L |."""
+    return wp.abs(wp.length(s) * inv_ls - wp.length(r) * inv_lr)
+
+
+@wp.func
+def edge_height_distance(h_sim: float, h_ref: float, inv_ls: float, inv_lr: float) -> float:
+    """One edge's term of d_cp: | h^/L^ - h/L | of the midpoint heights."""
+    return wp.abs(h_sim * inv_ls - h_ref * inv_lr)
+
+
+@wp.func
+def store_reward(
+    b: int,
+    d_l: float,
+    d_ed: float,
+    d_cp: float,
+    w_l: float,
+    w_ed: float,
+    w_cp: float,
+    w_far: float,
+    reward: wp.array(dtype=wp.float32),
+    terms: wp.array2d(dtype=wp.float32),
+):
+    """Write world b's reward and its terms (d_far = d_l)."""
+    reward[b] = combined_reward(d_l, d_ed, d_cp, d_l, w_l, w_ed, w_cp, w_far)
+    terms[b, 0] = d_l
+    terms[b, 1] = d_ed
+    terms[b, 2] = d_cp
+    terms[b, 3] = d_l
+
+
 @wp.kernel
 def interaction_reward_kernel(
     feat_sim: wp.array3d(dtype=wp.float32),  # [B, k, 6]
@@ -96,14 +129,10 @@ def interaction_reward_kernel(
     for m in range(feat_sim.shape[1]):
         s = wp.vec3(feat_sim[b, m, 0], feat_sim[b, m, 1], feat_sim[b, m, 2])
         r = wp.vec3(feat_ref[b, m, 0], feat_ref[b, m, 1], feat_ref[b, m, 2])
-        d_l += wp.abs(wp.length(s) * inv_ls - wp.length(r) * inv_lr)
-        d_cp += wp.abs(feat_sim[b, m, 5] * inv_ls - feat_ref[b, m, 5] * inv_lr)
+        d_l += edge_length_distance(s, r, inv_ls, inv_lr)
+        d_cp += edge_height_distance(feat_sim[b, m, 5], feat_ref[b, m, 5], inv_ls, inv_lr)
     d_ed = root_edge_heading_distance(feat_sim[b, 0, 0], feat_sim[b, 0, 1], feat_ref[b, 0, 0], feat_ref[b, 0, 1])
-    reward[b] = combined_reward(d_l, d_ed, d_cp, d_l, w_l, w_ed, w_cp, w_far)
-    terms[b, 0] = d_l
-    terms[b, 1] = d_ed
-    terms[b, 2] = d_cp
-    terms[b, 3] = d_l
+    store_reward(b, d_l, d_ed, d_cp, w_l, w_ed, w_cp, w_far, reward, terms)
 
 
 @wp.kernel
@@ -136,15 +165,11 @@ def fused_interaction_reward_kernel(
         pb = vertex_world_position(body_q, vertex_body, vertex_offset, w, 1, ref_edge_index[t, m, 1])
         s = pb - pa
         r = wp.vec3(ref_features[t, m, 0], ref_features[t, m, 1], ref_features[t, m, 2])
-        d_l += wp.abs(wp.length(s) * inv_ls - wp.length(r) * inv_lr)
-        d_cp += wp.abs(0.5 * (pa[2] + pb[2]) * inv_ls - ref_features[t, m, 5] * inv_lr)
+        d_l += edge_length_distance(s, r, inv_ls, inv_lr)
+        d_cp += edge_height_distance(0.5 * (pa[2] + pb[2]), ref_features[t, m, 5], inv_ls, inv_lr)
         if m == 0:
             d_ed = root_edge_heading_distance(s[0], s[1], r[0], r[1])
-    reward[w] = combined_reward(d_l, d_ed, d_cp, d_l, w_l, w_ed, w_cp, w_far)
-    terms[w, 0] = d_l
-    terms[w, 1] = d_ed
-    terms[w, 2] = d_cp
-    terms[w, 3] = d_l
+    store_reward(w, d_l, d_ed, d_cp, w_l, w_ed, w_cp, w_far, reward, terms)
 
 
 @wp.kernel
