@@ -15,6 +15,7 @@ time (per-kernel wall time and launches per step, CPU only).
     python -m bench.sim --device cuda --worlds 4096 --json out/sim_cuda.json
     python -m bench.sim --solver-options '{"solver": "cg", "iterations": 6}' --seconds 1
     python -m bench.sim --sweep --seconds 0.5 --json out/sim_sweep.json   # every pairing, N = 1 ... 1024
+    python -m bench.sim --sweep --agents humanoid,humanoid --device cuda --max-worlds 4096 --json out/cuda.json
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from buddy_warp.errors import BuddyError, report_errors
 from buddy_warp.world import DEFAULT_SOLVER_OPTIONS
 
 SIM_DT = 1.0 / 120.0
-SWEEP_WORLDS = (1, 4, 16, 64, 256, 1024)
+SWEEP_WORLDS = (1, 4, 16, 64, 256, 1024, 4096)
 #: SolverMuJoCo arguments that are also fields of C MuJoCo's ``mjOption`` (applied to both sides);
 #: string values map to MuJoCo's enums. Others (njmax, nconmax, ...) size Newton's buffers only.
 _MJ_ENUMS = {
@@ -541,11 +542,13 @@ def parse_agents(text: str) -> tuple[str, str]:
 @report_errors
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--agents", default="humanoid,humanoid", help="two embodiments, e.g. humanoid,stretch")
+    parser.add_argument(
+        "--agents", default=None, help="two embodiments, e.g. humanoid,stretch (default humanoid,humanoid; with --sweep: that pair only)"
+    )
     parser.add_argument("--worlds", type=int, default=64, help="number of worlds")
     parser.add_argument("--seconds", type=float, default=1.0, help="simulated seconds per measurement")
     parser.add_argument("--sweep", action="store_true", help=f"every pairing and N in {SWEEP_WORLDS} (no extras)")
-    parser.add_argument("--max-worlds", type=int, default=max(SWEEP_WORLDS), help="largest N of the sweep")
+    parser.add_argument("--max-worlds", type=int, default=1024, help=f"largest N of the sweep (of {SWEEP_WORLDS})")
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="where Newton runs (C MuJoCo: CPU)")
     parser.add_argument("--solver-options", default="{}", help="JSON of SolverMuJoCo options, applied to C MuJoCo too")
     parser.add_argument("--processes", type=int, default=2, help="Newton processes of the split-batch measurement (CPU; 0: skip)")
@@ -563,10 +566,13 @@ def main(argv: list[str] | None = None) -> int:
     from tqdm import tqdm
 
     if args.sweep:
-        pairs = list(itertools.combinations_with_replacement(EMBODIMENT_NAMES, 2))
+        if args.agents is None:
+            pairs = list(itertools.combinations_with_replacement(EMBODIMENT_NAMES, 2))
+        else:
+            pairs = [parse_agents(args.agents)]
         jobs = [(p, n, False) for p in pairs for n in SWEEP_WORLDS if n <= args.max_worlds]
     else:
-        jobs = [(parse_agents(args.agents), args.worlds, True)]
+        jobs = [(parse_agents(args.agents or "humanoid,humanoid"), args.worlds, True)]
     rows = [
         measure(agents, n, args.seconds, full, args.device, options, args.processes)
         for agents, n, full in tqdm(jobs, desc="bench.sim", file=sys.stderr)

@@ -125,9 +125,12 @@ class NeutralPose:
 class Embodiment:
     """One body: model, graph vertices, end effectors, neutral pose, actuation, normalisers.
 
-    ``morphology_length`` (m) normalises the reward's edge lengths (the root's neutral height for the
-    legged bodies, the lift carriage's neutral height for the Stretch: the neutral height of
-    ``length_vertex``, measured on the built model). ``fall_height`` (m): the root
+    ``morphology_length`` (m) normalises the reward's edge lengths and heights: the neutral height of
+    the root vertex (the one standing for the SMPL pelvis), measured on the built model, as for the
+    demonstrators (their pelvis height). So a body standing in its neutral pose matches a standing
+    demonstrator's normalised root height whatever its size; the Stretch's root vertex is therefore
+    not its base origin (5 cm up) but the point of the base's axis at the lift carriage's neutral
+    height. ``fall_height`` (m): the root
     body origin below it means fallen. ``nominal_mass`` (kg): the mass the model is built to.
     """
 
@@ -138,7 +141,6 @@ class Embodiment:
     end_effectors: tuple[EndEffector, ...]
     fall_height: float
     nominal_mass: float
-    length_vertex: str
     action_scale: dict[str, float] = field(repr=False)
     mjcf_path: Path | None = None
     humanoid_scale: float | None = None
@@ -264,8 +266,13 @@ class Embodiment:
 
     @property
     def morphology_length(self) -> float:
-        """L of the reward: neutral height of ``length_vertex`` (m), from the built model."""
-        return float(self.neutral.vertex_positions[self.length_vertex][2])
+        """L of the reward: neutral height of the root vertex (m), from the built model."""
+        return float(self.neutral.vertex_positions[self.root_vertex][2])
+
+    @property
+    def root_vertex(self) -> str:
+        """The graph vertex without a parent: the one standing for the SMPL pelvis."""
+        return next(v.name for v in self.vertices if v.parent is None)
 
     # -- building --------------------------------------------------------------------------------
     def add_to_builder(self, builder, xform=None) -> AgentLayout:
@@ -423,14 +430,14 @@ def _resolved(element: ET.Element, defaults: dict[str, dict[str, dict[str, str]]
 _HUMANOID_JOINTS: dict[str, tuple[tuple[tuple[float, float], ...], float, float, float]] = {
     "hip": (((-1.2, 1.2), (-2.2, 0.8), (-0.8, 0.8)), 800.0, 60.0, 400.0),
     "knee": (((-0.2, 0.2), (-0.05, 2.6), (-0.3, 0.3)), 800.0, 60.0, 400.0),
-    "ankle": (((-0.5, 0.5), (-0.9, 0.9), (-0.5, 0.5)), 800.0, 60.0, 300.0),
+    "ankle": (((-0.5, 0.5), (-0.9, 0.9), (-0.5, 0.5)), 1200.0, 60.0, 300.0),
     "foot": (((-0.2, 0.2), (-0.6, 0.6), (-0.2, 0.2)), 200.0, 10.0, 100.0),
     "spine": (((-0.6, 0.6), (-0.6, 0.6), (-0.6, 0.6)), 800.0, 60.0, 400.0),
-    "neck": (((-0.8, 0.8), (-0.8, 0.8), (-0.8, 0.8)), 200.0, 15.0, 100.0),
-    "head": (((-0.8, 0.8), (-0.8, 0.8), (-0.8, 0.8)), 100.0, 8.0, 50.0),
-    "collar": (((-0.5, 0.5), (-0.5, 0.5), (-0.5, 0.5)), 400.0, 30.0, 200.0),
-    "shoulder": (((-2.8, 2.8), (-2.8, 2.8), (-2.8, 2.8)), 400.0, 30.0, 200.0),
-    "elbow": (((-2.7, 2.7), (-2.7, 2.7), (-2.7, 2.7)), 200.0, 15.0, 100.0),
+    "neck": (((-0.8, 0.8), (-0.8, 0.8), (-0.8, 0.8)), 400.0, 21.0, 100.0),
+    "head": (((-0.8, 0.8), (-0.8, 0.8), (-0.8, 0.8)), 200.0, 11.0, 50.0),
+    "collar": (((-0.5, 0.5), (-0.5, 0.5), (-0.5, 0.5)), 2000.0, 67.0, 200.0),
+    "shoulder": (((-2.8, 2.8), (-2.8, 2.8), (-2.8, 2.8)), 1500.0, 58.0, 200.0),
+    "elbow": (((-2.7, 2.7), (-2.7, 2.7), (-2.7, 2.7)), 400.0, 21.0, 100.0),
     "wrist": (((-1.5, 1.5), (-1.5, 1.5), (-1.5, 1.5)), 50.0, 4.0, 30.0),
 }
 
@@ -621,7 +628,6 @@ def _humanoid(name: str, scale: float, mass: float, description: str) -> Embodim
         vertices=_humanoid_vertices(),
         end_effectors=tuple(EndEffector(e, _HUMAN_ROLES[e]) for e in skeleton.END_EFFECTORS),
         fall_height=0.55 * skeleton.REST_OFFSETS[0, 2] * scale,
-        length_vertex="pelvis",
         nominal_mass=mass,
         action_scale={"default": 1.0},
         humanoid_scale=scale,
@@ -638,7 +644,9 @@ def _stretch() -> Embodiment:
         description="Hello Robot Stretch: differential drive, lift and telescoping arm (6 DOF)",
         root_body="base",
         vertices=(
-            GraphVertex("base", "base", (0.0, 0.0, 0.0), None),
+            # the root vertex: on the base's axis at the lift carriage's neutral height (the lift's
+            # origin 0.1442 m plus its neutral 0.5 m above the base origin); see morphology_length
+            GraphVertex("base", "base", (0.0, 0.0, 0.6442), None),
             GraphVertex("mast", "base", (-0.067, 0.135, 0.70), "base"),
             GraphVertex("head", "base", (-0.03, 0.10, 1.31), "mast"),
             GraphVertex("left_wheel", "left_wheel", (0.0, 0.0, 0.0), "base"),
@@ -654,7 +662,6 @@ def _stretch() -> Embodiment:
             EndEffector("right_wheel", "foot"),
         ),
         fall_height=0.02,
-        length_vertex="lift",
         nominal_mass=24.0,
         # Wheels: rad/s at full action (0.3 m/s of the real base); lift and slides: their full range.
         action_scale={"left_wheel": 6.0, "right_wheel": 6.0, "default": 1.1},
@@ -695,7 +702,6 @@ def _go2ar() -> Embodiment:
             EndEffector("RR_foot", "foot"),
         ),
         fall_height=0.15,
-        length_vertex="trunk",
         nominal_mass=18.3,
         action_scale={"default": 0.8},
         mjcf_path=ASSET_DIR / "go2ar.xml",

@@ -253,10 +253,14 @@ class InteractionEnv:
         self.ref_heading = self._tensor(demonstrator_heading(positions))  # [T, 2]
         self.ref_features = self._tensor(self.eig.features)  # [T, k, 6]
         self.ref_edge_index = self._tensor(self.eig.edge_index, torch.int32)  # [T, k, 2]
-        human_length = 0.5 * (human_morphology_length(positions[:, 0]) + human_morphology_length(positions[:, 1]))
-        if not human_length > 0:
+        human_lengths = [human_morphology_length(positions[:, a]) for a in range(2)]
+        human_length = 0.5 * (human_lengths[0] + human_lengths[1])
+        if not min(human_lengths) > 0:
             raise BuddyError(f"{self.eig.clip.source}: the demonstrators' morphology length is not positive ({human_length})")
         self.L_ref = torch.full((self.num_worlds,), human_length, device=self.device)
+        # resets place agent a at its demonstrator's pelvis scaled by L_a / L_human_a about the
+        # world origin (as the IK baseline does), so a smaller body starts at the normalised spacing
+        self.align_scale = tuple(e.morphology_length / h for e, h in zip(self.embodiments, human_lengths))
         self._future = self._tensor(self.future_frames, torch.int64)
 
     def _vertex_table(self) -> tuple[np.ndarray, np.ndarray]:
@@ -346,6 +350,17 @@ class InteractionEnv:
         self._reset_worlds(mask, start, joint_q, noise)
         return self._observe()
 
+    def seed(self, seed: int) -> None:
+        """Reseed the generator of start frames and reset noise (e.g. for a reproducible evaluation)."""
+        self._generator.manual_seed(int(seed))
+
+    def stagger_episodes(self) -> None:
+        """Cut each world's current episode at a uniformly random length (at most its own), so that
+        worlds reset all at once (at the start of training) then spread over the episode and not
+        time out in lockstep. Changes no state: only when the current episodes end."""
+        cut = torch.randint(1, self.episode_steps + 1, (self.num_worlds,), generator=self._generator, device=self.device)
+        self.episode_length = torch.minimum(self.episode_length, torch.maximum(cut, self.steps + 1))
+
     def _uniform(self, shape: tuple[int, ...], scale: float) -> torch.Tensor:
         return (torch.rand(shape, generator=self._generator, device=self.device) * 2.0 - 1.0) * scale
 
@@ -379,7 +394,7 @@ class InteractionEnv:
                 new_q = p["neutral_q"].expand(W, -1).clone()
                 pelvis = self.ref_positions[start, a, JOINT_INDEX["pelvis"]]  # [W, 3]
                 yaw = self.ref_heading[start, a] + self._uniform((W,), noise_scale.yaw)
-                new_q[:, 0:2] = pelvis[:, :2] + self._uniform((W, 2), noise_scale.xy)
+                new_q[:, 0:2] = pelvis[:, :2] * self.align_scale[a] + self._uniform((W, 2), noise_scale.xy)
                 new_q[:, 3:7] = quat_mul(yaw_quat(yaw), new_q[:, 3:7])
             if noise_scale.joint > 0:
                 jitter = self._uniform((W, slot.action_dim), noise_scale.joint) * p["position"]

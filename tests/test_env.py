@@ -96,6 +96,46 @@ def test_reset_places_agents_at_the_demonstrators_pelvis_facing_their_heading(en
         assert np.all(np.abs(heading_error) < 0.15)
 
 
+def test_reset_scales_a_smaller_body_to_the_normalised_spacing(mixed_env):
+    mixed_env.reset()
+    positions = mixed_env.eig.clip.positions
+    start = mixed_env.start_frame.numpy()
+    for a, slot in enumerate(mixed_env.slots):
+        scale = slot.embodiment.morphology_length / human_morphology_length(positions[:, a])
+        pelvis = positions[start, a, skeleton.JOINT_INDEX["pelvis"], :2] * scale
+        root = mixed_env.body_q[:, slot.root_body, :2].numpy()
+        assert np.all(np.linalg.norm(root - pelvis, axis=1) < 0.05), (a, root, pelvis)
+    assert mixed_env.align_scale[1] < 0.8  # the Stretch (L 0.695 m) stands nearer the origin
+
+
+def test_root_vertex_stands_at_the_morphology_length_for_every_body():
+    from buddy_warp.embodiments import EMBODIMENT_NAMES, get_embodiment
+
+    for name in EMBODIMENT_NAMES:
+        e = get_embodiment(name)
+        root = e.neutral.vertex_positions[e.root_vertex]
+        assert root[2] == pytest.approx(e.morphology_length), name
+    # and so a pair of Stretch robots standing at the scaled demonstrators' spacing matches the
+    # standing demonstrators' normalised root-edge height (d_cp of the root edge ~ 0)
+    stretch = get_embodiment("stretch")
+    assert stretch.morphology_length == pytest.approx(0.695, abs=0.005)
+
+
+def test_stagger_episodes_spreads_the_first_time_outs(env):
+    env.reset()
+    env.stagger_episodes()
+    lengths = env.episode_length.clone()
+    assert (lengths >= 1).all() and (lengths <= env.episode_steps).all() and lengths.unique().numel() > 1
+    ended_at = torch.full((env.num_worlds,), -1)
+    for t in range(env.episode_steps):
+        _, _, done, info = env.step(zero_actions(env))
+        ended_at = torch.where(done & (ended_at < 0), torch.full_like(ended_at, t + 1), ended_at)
+        if (ended_at > 0).all():
+            break
+    assert torch.equal(ended_at, lengths)  # each world timed out at its own cut
+    env.reset()
+
+
 def test_reset_with_a_mask_changes_only_the_masked_worlds(env):
     env.reset()
     for _ in range(10):

@@ -136,8 +136,17 @@ def test_normalizer_statistics_match_numpy_over_uneven_batches():
     np.testing.assert_allclose(norm.var.numpy(), everything.var(0), rtol=1e-9)
     assert norm.count.item() == len(everything)
     x = torch.as_tensor(everything[:5], dtype=torch.float32)
-    expected = (everything[:5] - everything.mean(0)) / np.sqrt(everything.var(0) + 1e-8)
+    expected = (everything[:5] - everything.mean(0)) / np.sqrt(everything.var(0) + norm.epsilon)
     np.testing.assert_allclose(norm(x).numpy(), expected, rtol=1e-5, atol=1e-5)
+
+
+def test_normalizer_does_not_blow_up_an_input_that_barely_varied():
+    norm = RunningNormalizer(2)
+    norm.update(torch.tensor([[1.0, 0.0], [1.0, 2.0], [1.0 + 1e-6, 4.0]]))
+    out = norm(torch.tensor([[1.001, 2.0]]))
+    # the near-constant input's 1e-3 change is scaled by at most 1/sqrt(epsilon), far below the clip
+    assert 0.0 < out[0, 0].item() <= 1e-3 / norm.epsilon**0.5 + 1e-6
+    assert out[0, 1].item() == pytest.approx(0.0, abs=1e-6)
 
 
 def test_same_morphology_characters_share_one_low_level_and_different_ones_do_not():
@@ -181,6 +190,17 @@ def test_checkpoint_resume_restores_iteration_optimizer_and_normalizer(tmp_path)
     assert [row["iteration"] for row in resumed.history] == [1, 2, 3]
     lines = (tmp_path / "metrics.csv").read_text().splitlines()
     assert len(lines) == 4 and lines[0].startswith("iteration,")
+    # TensorBoard holds exactly the CSV's rows: the resumed run replaced, not duplicated, 1 and 2
+    runner.close()
+    resumed.close()
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path / "tensorboard"))
+    events.Reload()
+    for key in ("mean_reward", "policy_loss", "total_steps"):
+        scalars = events.Scalars(f"train/{key}")
+        assert [s.step for s in scalars] == [1, 2, 3], key
+        np.testing.assert_allclose([s.value for s in scalars], [row[key] for row in resumed.history], rtol=1e-6)
 
 
 @pytest.mark.parametrize(

@@ -94,9 +94,7 @@ def evaluate_run(
 
     def same_starts() -> None:
         # every controller starts from the same random start frames and reset noise
-        generator = getattr(env, "_generator", None)
-        if generator is not None:
-            generator.manual_seed(EVALUATION_SEED)
+        env.seed(EVALUATION_SEED)
 
     same_starts()
     results: dict[str, dict[str, float]] = {"policy": evaluate_episodes(env, policy_actions, episodes)}

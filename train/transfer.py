@@ -35,7 +35,7 @@ from buddy_warp.rl import HierarchicalActorCritic, OnPolicyRunner, PolicyConfig,
 from buddy_warp.rl.runner import CHECKPOINT_NAME, rank, world_size
 from buddy_warp.rl.shaping import ShapedInteractionReward
 
-DEFAULT_WORLDS = 64
+DEFAULT_WORLDS = 512  # the CPU step cost is mostly per launch: 512 worlds step 3.7x faster per world than 64
 # Without --minutes/--iterations the whole command (EIG build where not cached, env build, training,
 # evaluation, exports) aims to finish in DEFAULT_TOTAL_MINUTES; training gets what the rest leaves.
 DEFAULT_TOTAL_MINUTES = 20.0
@@ -124,6 +124,16 @@ def scene_eig(scene: str, seed: int = 0, progress: bool = True) -> tuple[Embedde
     return eig, method
 
 
+def given_eig(path: Path, scene: str) -> EmbeddedGraph:
+    """An EIG file given by the user, checked to be of ``scene``."""
+    if not path.is_file():
+        raise BuddyError(f"--eig {path}: no such file")
+    eig = load_eig(path)
+    if eig.clip.scene != scene:
+        raise BuddyError(f"--eig {path}: holds scene {eig.clip.scene!r}, not --scene {scene!r}")
+    return eig
+
+
 def make_env(agents: tuple[str, str], eig: EmbeddedGraph, worlds: int, device: str, seed: int, **kwargs: Any):
     from buddy_warp.env import InteractionEnv
 
@@ -178,6 +188,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default runs/pretrain-<agent>/low_level.pt where present)")
     p.add_argument("--shaping", type=float, default=DEFAULT_SHAPING,
                    help="weight of the training-only dense shaping of r_ic (buddy_warp.rl.shaping; 0: off)")
+    p.add_argument("--eig", default=None, help="an EIG file (eig.npz of train.embed) to imitate instead of "
+                   "building the scene's; its scene must match --scene")
     p.add_argument("--eval-episodes", type=int, default=16, help="episodes per evaluated controller")
     p.add_argument("--no-eval", action="store_true", help="skip the final evaluation and exports")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -230,7 +242,9 @@ def main(argv: list[str] | None = None) -> None:
     torch.manual_seed(args.seed)  # the same initial parameters on every rank (rank 0's are broadcast anyway)
     seed = args.seed + 1000 * rank()
 
-    if world_size() > 1:
+    if args.eig is not None:
+        eig, eig_method = given_eig(Path(args.eig), args.scene), f"file {args.eig}"
+    elif world_size() > 1:
         import torch.distributed as dist
 
         # rank 0 builds (or reads) the cached EIG first; the others then read the cache
@@ -271,7 +285,7 @@ def main(argv: list[str] | None = None) -> None:
         "shaping": args.shaping,
         "policy_config": asdict(PolicyConfig()),
         "ppo_config": asdict(PPOConfig()),
-        "metrics": "metrics.csv (TensorBoard not installed: torch.utils.tensorboard needs the tensorboard package)",
+        "metrics": "metrics.csv and TensorBoard scalars in tensorboard/",
     }
     runner = OnPolicyRunner(
         env, policy, PPOConfig(), RunnerConfig(iterations=iterations, minutes=minutes, seed=seed, extra=run_info),
@@ -307,7 +321,7 @@ def main(argv: list[str] | None = None) -> None:
         write_text_atomic(out / RUN_NAME, json.dumps(run_info, indent=2) + "\n")
         eig.save(out / "eig.npz")
         print(f"training {agents[0]} + {agents[1]} on {args.scene} ({eig_method} EIG, {env.num_worlds} worlds x "
-              f"{world_size()} process(es)); metrics: CSV only (TensorBoard is not installed)", file=sys.stderr)
+              f"{world_size()} process(es)); metrics: {out / 'metrics.csv'}, tensorboard --logdir {out}", file=sys.stderr)
     runner.learn(progress=not args.no_progress)
     if world_size() > 1:
         import torch.distributed as dist

@@ -27,7 +27,7 @@ class PolicyConfig:
     high_level_hidden: tuple[int, ...] = (256, 128)
     low_level_hidden: tuple[int, ...] = (256, 128)
     critic_hidden: tuple[int, ...] = (256, 128)
-    init_log_std: float = -0.7  # std 0.5 in the [-1, 1] action box
+    init_log_std: float = -1.0  # std 0.37 in the [-1, 1] action box
 
 
 def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, out_gain: float = 1.0) -> nn.Sequential:

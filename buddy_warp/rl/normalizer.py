@@ -16,9 +16,12 @@ class RunningNormalizer(nn.Module):
     """Normalise ``x [..., dim]`` to zero mean, unit variance by running statistics.
 
     ``mean``, ``var`` and ``count`` are buffers: they live in ``state_dict`` and travel with the model.
+    ``epsilon`` is added to the variance: it floors the divisor at ``sqrt(epsilon)`` (0.01), so an
+    input that barely varied so far (a constant, a rarely changing flag) is not blown up to the clip
+    by its first change, which would make the policy's output jump under a tiny weight update.
     """
 
-    def __init__(self, dim: int, epsilon: float = 1e-8, clip: float = 10.0) -> None:
+    def __init__(self, dim: int, epsilon: float = 1e-4, clip: float = 10.0) -> None:
         super().__init__()
         self.dim = dim
         self.epsilon = epsilon

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import torch
 import torch.distributed as dist
 from torch import nn
+from torch.distributions import Normal, kl_divergence
 
 from buddy_warp.rl.storage import RolloutStorage
 
@@ -22,9 +23,9 @@ from buddy_warp.rl.storage import RolloutStorage
 class PPOConfig:
     """PPO hyper-parameters; the defaults suit a few hundred parallel worlds at 30 Hz control."""
 
-    steps_per_iteration: int = 48  # 3k transitions per iteration at 64 worlds: less noisy steps
-    epochs: int = 4
-    minibatches: int = 4
+    steps_per_iteration: int = 24  # 12k transitions per iteration at 512 worlds
+    epochs: int = 5
+    minibatches: int = 2
     gamma: float = 0.99
     lam: float = 0.95
     clip: float = 0.2
@@ -89,7 +90,10 @@ class PPO:
                 log_ratio = log_prob - mb["log_probs"]
                 ratio = log_ratio.exp()
                 with torch.no_grad():
-                    kl = all_reduce_mean(((ratio - 1) - log_ratio).mean())  # low-variance KL estimator
+                    # the exact KL(old || new) of the two Gaussians, averaged over the minibatch: a
+                    # sample estimate is heavy-tailed and its spikes would collapse the learning rate
+                    old = Normal(mb["action_means"], mb["action_stds"])
+                    kl = all_reduce_mean(kl_divergence(old, dist_new).sum(-1).mean())
                     clip_fraction = ((ratio - 1).abs() > c.clip).float().mean()
                 # adaptive-KL schedule, per minibatch as in legged-robot PPO practice
                 if kl > 2.0 * c.desired_kl:

@@ -29,6 +29,7 @@ from buddy_warp.rl.storage import RolloutStorage
 
 CHECKPOINT_NAME = "checkpoint.pt"
 METRICS_NAME = "metrics.csv"
+TENSORBOARD_DIR = "tensorboard"
 
 
 @dataclass
@@ -72,6 +73,7 @@ class OnPolicyRunner:
         self.elapsed_s = 0.0
         self.history: list[dict[str, float]] = []
         self.last_episode_length = float("nan")
+        self._tensorboard: Any = None  # the SummaryWriter once opened; False where unavailable
         self.generator = torch.Generator().manual_seed(self.config.seed + 1000 * rank())
         c = self.ppo.config
         self.storage = RolloutStorage(
@@ -121,6 +123,38 @@ class OnPolicyRunner:
             writer.writeheader()
             writer.writerows(self.history)
             write_text_atomic(self.out_dir / METRICS_NAME, buffer.getvalue())
+            self._write_tensorboard()
+
+    def _write_tensorboard(self) -> None:
+        """The metric history as TensorBoard scalars under ``out_dir/tensorboard`` (``train/<metric>``).
+
+        The first write of a process purges what earlier runs logged there and writes the whole
+        history of the checkpoint, so after a resume TensorBoard shows exactly the CSV's rows."""
+        if self._tensorboard is None:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+            except ImportError:  # the package is optional at run time: the CSV has everything
+                self._tensorboard = False
+                print("note: tensorboard is not installed; metrics go to metrics.csv only")
+                return
+            self._tensorboard = SummaryWriter(str(self.out_dir / TENSORBOARD_DIR), purge_step=1, flush_secs=30)
+            rows = self.history
+        elif self._tensorboard is False:
+            return
+        else:
+            rows = self.history[-1:]
+        for row in rows:
+            step = int(row["iteration"])
+            for key, value in row.items():
+                if key != "iteration":
+                    self._tensorboard.add_scalar(f"train/{key}", float(value), step)
+        self._tensorboard.flush()
+
+    def close(self) -> None:
+        """Close the TensorBoard writer (the files stay)."""
+        if self._tensorboard:
+            self._tensorboard.close()
+        self._tensorboard = None
 
     # ---- training ----------------------------------------------------------------------------
     def finished(self) -> bool:
@@ -155,7 +189,10 @@ class OnPolicyRunner:
             )
             time_out = info["time_out"]
             scaled = reward * self.ppo.config.reward_scale
-            storage.add(actor_obs, critic_obs, actions, log_probs, values, scaled, done, time_out & done)
+            storage.add(
+                actor_obs, critic_obs, actions, log_probs, values, scaled, done, time_out & done,
+                distribution.mean, distribution.stddev,
+            )
             sums["reward"] += reward.mean().item()
             sums["r_ic"] += info["r_ic"].mean().item() if "r_ic" in info else float("nan")
             episode["length"] += 1
@@ -184,6 +221,10 @@ class OnPolicyRunner:
         if not self.history:
             self.ppo.broadcast_parameters()
         obs = self.env.reset()
+        # desynchronise the first episodes so that the worlds do not time out in lockstep
+        stagger = getattr(self.env, "stagger_episodes", None)
+        if stagger is not None:
+            stagger()
         episode = {"length": torch.zeros(self.env.num_worlds, dtype=torch.long, device=self.device)}
         c = self.config
         bar_total = c.iterations if c.iterations is not None else int(60 * c.minutes) if c.minutes else None
@@ -237,6 +278,8 @@ class OnPolicyRunner:
                 )
         finally:
             bar.close()
+            if self._tensorboard:
+                self._tensorboard.flush()
         return self.history
 
 

@@ -55,6 +55,8 @@ class RolloutStorage:
         self.actor_obs = z(actor_obs_dim)
         self.critic_obs = z(critic_obs_dim)
         self.actions = z(action_dim)
+        self.action_means = z(action_dim)  # the sampling distribution, for the exact KL of the update
+        self.action_stds = z(action_dim)
         self.log_probs = z()
         self.values = z()
         self.rewards = z()
@@ -74,6 +76,8 @@ class RolloutStorage:
         rewards: torch.Tensor,
         dones: torch.Tensor,
         time_outs: torch.Tensor,
+        action_means: torch.Tensor | None = None,
+        action_stds: torch.Tensor | None = None,
     ) -> None:
         if self.step >= self.steps:
             raise RuntimeError("rollout storage is full; call clear() after the update")
@@ -86,6 +90,9 @@ class RolloutStorage:
         self.rewards[t] = rewards
         self.dones[t] = dones.to(self.dones.dtype)
         self.time_outs[t] = time_outs.to(self.time_outs.dtype)
+        if action_means is not None:
+            self.action_means[t] = action_means
+            self.action_stds[t] = action_stds
         self.step += 1
 
     def compute_returns(self, last_values: torch.Tensor, gamma: float, lam: float) -> None:
@@ -103,6 +110,8 @@ class RolloutStorage:
             "actor_obs": self.actor_obs.reshape(n, -1),
             "critic_obs": self.critic_obs.reshape(n, -1),
             "actions": self.actions.reshape(n, -1),
+            "action_means": self.action_means.reshape(n, -1),
+            "action_stds": self.action_stds.reshape(n, -1),
             "log_probs": self.log_probs.reshape(n),
             "values": self.values.reshape(n),
             "advantages": self.advantages.reshape(n),
