@@ -38,7 +38,7 @@ import torch
 from buddy_warp.atomic import write_text_atomic
 from buddy_warp.embodiments import EMBODIMENT_NAMES, Embodiment, get_embodiment
 from buddy_warp.errors import BuddyError, report_errors
-from buddy_warp.world import DEFAULT_SOLVER_OPTIONS
+from buddy_warp.world import pair_solver_options
 
 SIM_DT = 1.0 / 120.0
 SWEEP_WORLDS = (1, 4, 16, 64, 256, 1024, 4096)
@@ -59,11 +59,12 @@ def _newton_batch(agents: tuple[str, str], worlds: int, device: str = "cpu", opt
 
     from buddy_warp.world import build_pair_world
 
-    world = build_pair_world((get_embodiment(agents[0]), get_embodiment(agents[1])), worlds, device)
+    embodiments = (get_embodiment(agents[0]), get_embodiment(agents[1]))
+    world = build_pair_world(embodiments, worlds, device)
     model = world.model
     s0, s1, control = model.state(), model.state(), model.control()
     newton.eval_fk(model, model.joint_q, model.joint_qd, s0)
-    solver = newton.solvers.SolverMuJoCo(model, **{**DEFAULT_SOLVER_OPTIONS, **(options or {})})
+    solver = newton.solvers.SolverMuJoCo(model, **pair_solver_options(embodiments, options))
     return model, solver, s0, s1, control, world
 
 
@@ -432,7 +433,7 @@ def measure(
     processes: int = 2,
 ) -> dict:
     """One row: Newton (on ``device``) and C MuJoCo (CPU) on ``worlds`` worlds for ``seconds`` of
-    simulated time, both with the solver ``options`` (on top of ``DEFAULT_SOLVER_OPTIONS``)."""
+    simulated time, both with the solver ``options`` (on top of ``pair_solver_options``)."""
     options = dict(options or {})
     steps = 2 * max(1, int(round(seconds / SIM_DT / 2)))  # whole pairs of steps (PairStepper)
     embodiments = (get_embodiment(agents[0]), get_embodiment(agents[1]))
@@ -449,8 +450,8 @@ def measure(
         "device": device,
         "cuda_graph": newton_result["cuda_graph"],
         "cuda_graph_error": newton_result["cuda_graph_error"],
-        "solver_options": {**DEFAULT_SOLVER_OPTIONS, **options},
-        "options_newton_only": sorted(k for k in {**DEFAULT_SOLVER_OPTIONS, **options} if k not in _MJ_OPTIONS),
+        "solver_options": pair_solver_options(embodiments, options),
+        "options_newton_only": sorted(k for k in pair_solver_options(embodiments, options) if k not in _MJ_OPTIONS),
         "load_average_1min": os.getloadavg()[0],
         "world_steps_per_s": newton_result["world_steps_per_s"],
         "tracking_error_max_rad": newton_result["tracking_error_max_rad"],

@@ -144,6 +144,9 @@ class Embodiment:
     action_scale: dict[str, float] = field(repr=False)
     mjcf_path: Path | None = None
     humanoid_scale: float | None = None
+    # contacts one agent may need at once (the solver's per-world buffer is sized by the pair's sum):
+    # about twice what it makes standing in Newton's SolverMuJoCo (margins included), measured
+    contact_capacity: int = 64
 
     # -- the model -------------------------------------------------------------------------------
     def mjcf_text(self) -> str:
@@ -666,6 +669,7 @@ def _stretch() -> Embodiment:
         # Wheels: rad/s at full action (0.3 m/s of the real base); lift and slides: their full range.
         action_scale={"left_wheel": 6.0, "right_wheel": 6.0, "default": 1.1},
         mjcf_path=ASSET_DIR / "stretch.xml",
+        contact_capacity=48,  # 21 contacts standing
     )
 
 
@@ -705,6 +709,7 @@ def _go2ar() -> Embodiment:
         nominal_mass=18.3,
         action_scale={"default": 0.8},
         mjcf_path=ASSET_DIR / "go2ar.xml",
+        contact_capacity=192,  # 94 contacts standing
     )
 
 

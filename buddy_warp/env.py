@@ -50,7 +50,7 @@ from buddy_warp.embodiments import ROOT_COORDS, Embodiment, get_embodiment
 from buddy_warp.errors import BuddyError
 from buddy_warp.retarget import human_morphology_length
 from buddy_warp.skeleton import JOINT_INDEX, NUM_JOINTS
-from buddy_warp.world import DEFAULT_SOLVER_OPTIONS, AgentSlot, PairWorld, build_pair_world
+from buddy_warp.world import AgentSlot, PairWorld, build_pair_world, pair_solver_options
 from kernels.interaction_graph import embedded_graph_features_from_body_q
 from kernels.rewards import FusedInteractionReward, RewardWeights, root_regularisers, torque_penalty
 
@@ -181,7 +181,7 @@ class InteractionEnv:
         self.state_1 = self.model.state()
         self.control = self.model.control()
         newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state_0)
-        options = {**DEFAULT_SOLVER_OPTIONS, **(solver_options or {})}
+        options = pair_solver_options(self.embodiments, solver_options)
         self.solver = newton.solvers.SolverMuJoCo(self.model, **options)
 
         W, dev = self.num_worlds, self.device

@@ -39,6 +39,15 @@ TEMPLATE_SPACING = 2.0
 DEFAULT_SOLVER_OPTIONS: dict = {"njmax": 400, "nconmax": 128}
 
 
+def pair_solver_options(embodiments, overrides: dict | None = None) -> dict:
+    """``DEFAULT_SOLVER_OPTIONS`` for a pair, with ``nconmax`` raised to the two agents' summed
+    ``contact_capacity`` where that is larger (a Go2Ar pair makes ~136 contacts standing), then
+    ``overrides``."""
+    options = dict(DEFAULT_SOLVER_OPTIONS)
+    options["nconmax"] = max(options["nconmax"], sum(e.contact_capacity for e in embodiments))
+    return {**options, **(overrides or {})}
+
+
 @dataclass(frozen=True)
 class AgentSlot:
     """Where one agent lives inside a world (indices local to the world).

@@ -275,3 +275,16 @@ def test_playing_the_neutral_trajectory_keeps_both_standing_and_reports_the_step
     assert played["alive"].all()
     assert (played["frame"][1:] >= played["frame"][:-1]).all() and int(played["frame"][-1]) == steps // 2
     assert (played["r_ic"] > 0.3).all()  # standing where the demonstrators stand matches the root edge
+
+
+def test_contact_buffers_hold_a_standing_go2ar_pair():
+    """A Go2Ar pair makes ~190 contacts a world standing: its buffer is sized by the bodies'
+    contact capacities, so none are dropped (an overflow drops contacts arbitrarily, feet included)."""
+    env = InteractionEnv(("go2ar", "go2ar"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS)
+    env.reset()
+    for _ in range(20):
+        env.step(zero_actions(env))
+    contacts = int(env.solver.mjw_data.nacon.numpy()[0])
+    capacity = int(env.solver.mjw_data.naconmax)
+    assert 0 < contacts <= capacity, (contacts, capacity)
+    assert capacity >= 2 * sum(e.contact_capacity for e in env.embodiments) - 1

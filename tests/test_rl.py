@@ -211,6 +211,7 @@ def test_checkpoint_resume_restores_iteration_optimizer_and_normalizer(tmp_path)
         ["--agents", "stretch"],
         ["--agents", "stretch,no-such-body"],
         ["--iterations", "0"],
+        ["--eig", "no-such-eig.npz"],
     ],
 )
 def test_transfer_cli_bad_input_is_one_line_and_exit_2(argv, capsys, tmp_path):

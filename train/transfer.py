@@ -3,8 +3,9 @@
 ``python -m train.transfer --scene circling`` builds what it lacks (the scene's EIG, cached by the
 clip's content and the settings), trains the scene's default pair with the centralized hierarchical
 policy for a CPU-sized default budget, checkpoints every iteration (``--resume`` continues a killed
-run with nothing lost), writes ``metrics.csv``, then the evaluation (``evaluation.json``, learning
-curves) and, where ``train.export`` exists, the exports. Data-parallel with
+run with nothing lost), writes ``metrics.csv`` and TensorBoard scalars (``tensorboard/``), then the
+evaluation (``evaluation.json``, learning curves) and the exports (``export.usda``, ``export.rrd``).
+``--eig FILE`` imitates a given graph (e.g. from ``train.embed``) instead of the scene's. Data-parallel with
 ``torchrun --nproc_per_node=2 -m train.transfer ...`` (gloo on CPU, NCCL on GPUs); rank 0 writes.
 
 The training reward is the env's reward (r_ic plus its regularisers, early termination on falls)
