@@ -187,14 +187,62 @@ def test_evaluate_cli_scores_every_variant_and_writes_plots(tmp_path, clips, tin
 
     clip_path = clips[1].save(tmp_path / "clip.npz")
     main(["evaluate", "--clip", str(clip_path), "--mvae", str(tiny_mvae_path), "--quick", "--iterations", "2",
-          "--starts", "4", "--frames", "3", "--out", str(tmp_path / "eval")])
+          "--starts", "4", "--frames", "3", "--seeds", "2", "--out", str(tmp_path / "eval")])
     result = json.loads((tmp_path / "eval" / "ablation.json").read_text())
+    assert result["seeds"] == [0, 1]
     for name in ("E0", "E1", "E4", "E8", "EF", "ER"):
         assert np.isfinite(result[name]) and result[name] > 0
         assert len(result["curves"][name]) == 3
+        assert len(result["per_seed"][name]) == 2 and np.isclose(np.mean(result["per_seed"][name]), result[name])
+        assert result["local"][name] > 0 and result["root"][name] >= 0
     assert np.isclose(sum(map(sum, result["regions"]["E4"])), 1.0)
     for png in ("ablation.png", "region_heatmap.png"):
         assert (tmp_path / "eval" / png).stat().st_size > 1000
+
+
+class _Replay(torch.nn.Module):
+    """A stand-in predictor that returns the demonstration's next poses (optionally with the root
+    step pushed sideways), to check what the rollout metric measures."""
+
+    def __init__(self, poses: torch.Tensor, starts: np.ndarray, push: float = 0.0):
+        super().__init__()
+        self.poses, self.starts, self.push, self.frame = poses, torch.as_tensor(starts), push, 0
+
+    def forward(self, pose, graph):
+        self.frame += 1
+        nxt = self.poses[self.starts + self.frame].clone()  # [S, 2, 69] normalised
+        nxt[..., 1] += self.push
+        return nxt.reshape(pose.shape), None
+
+
+def test_rollout_metric_is_zero_for_the_demonstration_and_separates_root_drift_from_pose(clips, tiny_mvae_path):
+    from buddy_warp.embedding.ablation import rollout_errors
+    from buddy_warp.embedding.embed import clip_tensors
+
+    mvae = load_mvae(tiny_mvae_path)
+    data = clip_tensors(clips[0], mvae)
+    starts = np.array([0, 5, 17, 40])
+    exact = rollout_errors(_Replay(data.poses, starts), mvae, data, starts, frames=12)
+    for key in ("world", "local", "root"):
+        assert exact[key].shape == (4, 12) and np.abs(exact[key]).max() < 1e-8
+    # a constant sideways root step: the root error grows with the frame, the body pose is unchanged
+    drift = rollout_errors(_Replay(data.poses, starts, push=0.5), mvae, data, starts, frames=12)
+    assert np.abs(drift["local"]).max() < 1e-8
+    assert np.all(np.diff(drift["root"].mean(0)) > 0) and drift["world"].mean() > 0
+
+
+def test_graph_normaliser_gives_unit_scale_features_and_same_affine_map_for_every_edge(clips, tiny_mvae_path):
+    from buddy_warp.embedding.embed import clip_tensors
+
+    mvae = load_mvae(tiny_mvae_path)
+    data = clip_tensors(clips[0], mvae)
+    graph = character_frame_graph(data.positions, data.root_xy, data.yaw)
+    predictor = InteractionPredictor(GraphVariant("EF", "full", NUM_EDGES), mvae.decoder, mvae.config.latent, 16, 8)
+    predictor.fit_graph_normaliser(graph)
+    unit = ((graph - predictor.graph_mean) / predictor.graph_std).reshape(-1, 6)
+    np.testing.assert_allclose(unit.mean(0).numpy(), 0.0, atol=1e-4)
+    np.testing.assert_allclose(unit.std(0).numpy(), 1.0, atol=1e-4)
+    assert predictor.graph_mean.shape == (6,) and torch.all(predictor.graph_std > 0)
 
 
 @pytest.mark.parametrize(

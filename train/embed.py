@@ -5,8 +5,9 @@
 
 The first writes ``DIR/eig.npz`` (edge 0 the root edge; per frame character 1's selection as
 (vertex of character 1, vertex of character 2)) and ``DIR/selected_edges.png``. ``evaluate``
-trains E0, E1, E4, E8, EF and ER with the same budget, rolls each out for 120 frames from 500
-random starts and writes ``DIR/ablation.json``, ``DIR/ablation.png`` and ``DIR/region_heatmap.png``.
+trains E0, E1, E4, E8, EF and ER with the same budget (``--seeds`` models each, default 3), rolls
+each out for 120 frames from 500 random starts, scores the world joint MSE (mean over the seeds),
+and writes ``DIR/ablation.json``, ``DIR/ablation.png`` and ``DIR/region_heatmap.png``.
 The decoder is the library's pretrained MVAE (trained and cached on first use) unless ``--mvae``
 names a checkpoint of ``python -m train.mvae``.
 """
@@ -53,10 +54,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def build_evaluate_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m train.embed evaluate",
-                                description="The ablation: E0, E1, E4, E8, EF, ER with the same budget each.")
+                                description="The ablation: E0, E1, E4, E8, EF, ER with the same budget each, "
+                                "scored by the world joint MSE (m^2) of autoregressive rollouts of both "
+                                "characters, averaged over the start frames and the training seeds; "
+                                "ablation.json also splits it into body pose (local) and root drift (root).")
     _common(p, "runs/ablation")
     p.add_argument("--starts", type=int, default=500, help="random rollout start frames (default 500)")
     p.add_argument("--frames", type=int, default=120, help="frames per rollout (default 120)")
+    p.add_argument("--seeds", type=int, default=3,
+                   help="models trained per variant, with training seeds --seed, --seed+1, ...; the score "
+                   "is their mean (default 3: one model's score varies by tens of percent with the seed)")
     return p
 
 
@@ -99,7 +106,7 @@ def fit(args: argparse.Namespace) -> None:
 
 
 def evaluate(args: argparse.Namespace) -> None:
-    _check_counts(args, ("iterations", "starts", "frames"))
+    _check_counts(args, ("iterations", "starts", "frames", "seeds"))
     start = time.perf_counter()
     clip = _clip(args)
     from buddy_warp.embedding.ablation import AblationConfig, run_ablation
@@ -112,7 +119,7 @@ def evaluate(args: argparse.Namespace) -> None:
     embed_config.seed = args.seed
     if args.iterations is not None:
         embed_config.iterations = args.iterations
-    config = AblationConfig(starts=args.starts, frames=args.frames, seed=args.seed)
+    config = AblationConfig(starts=args.starts, frames=args.frames, seed=args.seed, seeds=args.seeds)
     result = run_ablation(clip, mvae, embed_config, config, device=args.device)
     names = [v.name for v in ABLATION_VARIANTS]
     result["scene"] = clip.scene
@@ -123,7 +130,8 @@ def evaluate(args: argparse.Namespace) -> None:
     write_text_atomic(args.out / "ablation.json", json.dumps(result, indent=1))
     plot_ablation(result, names, args.out / "ablation.png")
     plot_region_heatmap(result["regions"], result["region_names"], args.out / "region_heatmap.png")
-    print("  ".join(f"{n} {result[n]:.4g}" for n in names) + f"   ({result['wall_s']} s)")
+    print("  ".join(f"{n} {result[n]:.4g}±{result['std'][n]:.2g}" for n in names)
+          + f"   (world joint MSE, m^2; mean±std over {args.seeds} seeds; {result['wall_s']} s)")
     print(f"wrote {args.out / 'ablation.json'}, ablation.png, region_heatmap.png")
 
 

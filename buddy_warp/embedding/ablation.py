@@ -1,11 +1,15 @@
 """The paper's ablation of the embedded graph: E0, E1, E4, E8, EF, ER on one clip.
 
-Every variant is trained with the same budget (``EmbedConfig``) on the same clip with the same
-pretrained decoder, then rolled out autoregressively for ``frames`` frames from ``starts`` random
-start frames: both characters predicted together, each step's graph built from the predicted
-world poses. The score is the mean squared error of all 2 x 22 world joint positions (m^2) against
-the demonstration, per rollout frame (the curve) and averaged over the frames and starts (the
-number; the median over the starts is kept too, since a few diverging rollouts can dominate the mean).
+Every variant is trained with the same budget (``EmbedConfig``: the same iterations, batch and
+horizon) on the same clip with the same pretrained decoder, ``seeds`` times with different training
+seeds, then rolled out autoregressively for ``frames`` frames from the same ``starts`` random start
+frames: both characters predicted together, each step's graph built from the predicted world poses.
+The score is the mean squared error of all 2 x 22 world joint positions (m^2) against the
+demonstration, per rollout frame (the curve) and averaged over the frames, starts and seeds (the
+number). One model's score varies by tens of percent with its training seed, so a single seed does
+not rank the variants. Kept besides: the median over the rollouts (a few diverging rollouts can
+dominate the mean), and the score split into its parts, ``local`` (each character's body pose in its
+own root frame) and ``root`` (where the pelvis is): the world score is mostly root drift.
 
 The variants (``selector.ABLATION_VARIANTS``): E0 feeds the graph encoder the pose alone; E1 the
 root edge; E4 and E8 the root edge plus 3 or 7 learned edges; EF all 484 edges; ER the root edge
@@ -15,7 +19,7 @@ plus 3 edges drawn at random once and fixed for the whole clip (so ER and E4 rea
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -31,7 +35,7 @@ from buddy_warp.embedding.embed import (
     train_embedding,
 )
 from buddy_warp.embedding.mvae import MVAE
-from buddy_warp.embedding.pose import integrate
+from buddy_warp.embedding.pose import integrate, to_local
 from buddy_warp.embedding.selector import ABLATION_VARIANTS, GraphVariant, InteractionPredictor
 from buddy_warp.skeleton import JOINT_INDEX, NUM_JOINTS
 
@@ -53,41 +57,68 @@ class AblationConfig:
     starts: int = 500
     frames: int = 120
     seed: int = 0
+    #: training seeds per variant (EmbedConfig.seed + 0, 1, ...): one model's rollout MSE varies by
+    #: tens of percent from seed to seed, more than most gaps between the variants
+    seeds: int = 3
     chunk: int = 250
 
 
 @torch.no_grad()
-def rollout_error(
+def rollout_errors(
     predictor: InteractionPredictor, mvae: MVAE, data: ClipTensors, starts: np.ndarray, frames: int, chunk: int = 250
-) -> np.ndarray:
-    """Squared error of autoregressive rollouts of both characters from ``starts`` [S], each averaged
-    over the 2 x 22 x 3 world joint coordinates: [S, frames]."""
+) -> dict[str, np.ndarray]:
+    """Autoregressive rollouts of both characters from ``starts`` [S]; per rollout and frame [S, frames]:
+
+    - ``world``: squared error of the 2 x 22 x 3 world joint coordinates, averaged (m^2): the score;
+    - ``local``: the same for each character's joints in its own root frame (its pelvis ground
+      point and heading; predicted pose in the predicted frame, demonstration in the demonstration's),
+      i.e. the body pose without where the character is;
+    - ``root``: squared distance of the pelvis ground points (m^2), averaged over the two characters.
+    """
     predictor.eval()
-    errors = np.zeros((len(starts), frames))
+    out = {key: np.zeros((len(starts), frames)) for key in ("world", "local", "root")}
     for lo in range(0, len(starts), chunk):
         s = torch.as_tensor(starts[lo : lo + chunk], device=data.positions.device)
+        rows = slice(lo, lo + len(s))
         pose, positions, root_xy, yaw = data.poses[s], data.positions[s], data.root_xy[s], data.yaw[s]
         for f in range(frames):
             pose, _ = predict_both(predictor, pose, positions, root_xy, yaw)
             positions, root_xy, yaw = integrate(mvae.denormalise(pose), root_xy, yaw)
-            squared = (positions - data.positions[s + f + 1]) ** 2
-            errors[lo : lo + len(s), f] = squared.mean(dim=(1, 2, 3)).cpu().numpy()
-    return errors
+            t = s + f + 1
+            out["world"][rows, f] = ((positions - data.positions[t]) ** 2).mean(dim=(1, 2, 3)).cpu().numpy()
+            local = to_local(positions, root_xy, yaw) - to_local(data.positions[t], data.root_xy[t], data.yaw[t])
+            out["local"][rows, f] = (local**2).mean(dim=(1, 2, 3)).cpu().numpy()
+            out["root"][rows, f] = ((root_xy - data.root_xy[t]) ** 2).sum(-1).mean(-1).cpu().numpy()
+    return out
 
 
-def region_frequency(selection: np.ndarray) -> np.ndarray:
-    """How often the learned heads (not head 0) pick an edge between two body regions.
+def rollout_error(
+    predictor: InteractionPredictor, mvae: MVAE, data: ClipTensors, starts: np.ndarray, frames: int, chunk: int = 250
+) -> np.ndarray:
+    """Squared error of autoregressive rollouts of both characters from ``starts`` [S], each averaged
+    over the 2 x 22 x 3 world joint coordinates: [S, frames] (``rollout_errors``'s ``world``)."""
+    return rollout_errors(predictor, mvae, data, starts, frames, chunk)["world"]
 
-    selection [T, 2, heads] edge numbers of each character's own graph -> [4, 4] frequencies
-    (rows: the selecting character's region, columns: the partner's), summing to 1.
+
+def region_counts(selection: np.ndarray) -> np.ndarray:
+    """How many times the learned heads (not head 0) pick an edge between two body regions.
+
+    selection [T, 2, heads] edge numbers of each character's own graph -> [4, 4] counts
+    (rows: the selecting character's region, columns: the partner's).
     """
     learned = selection[..., 1:].reshape(-1)
     counts = np.zeros((len(BODY_REGIONS), len(BODY_REGIONS)))
     if learned.size:
         own, partner = np.divmod(learned, NUM_JOINTS)
         np.add.at(counts, (_REGION_OF_JOINT[own], _REGION_OF_JOINT[partner]), 1.0)
-        counts /= counts.sum()
     return counts
+
+
+def region_frequency(selection: np.ndarray) -> np.ndarray:
+    """``region_counts`` as frequencies summing to 1 (all zeros without learned heads)."""
+    counts = region_counts(selection)
+    total = counts.sum()
+    return counts / total if total > 0 else counts
 
 
 def run_ablation(
@@ -99,25 +130,53 @@ def run_ablation(
     device: str = "cpu",
     progress: bool = True,
 ) -> dict:
-    """Train and score each variant. Returns ``{name: mse, ..., "curves": {name: [frames]} (mean over
-    the starts), "median": {name: median over the starts of each rollout's mean}, "train_s": {...},
-    "rollout_s": {...}, "regions": {name: [4][4]}, "region_names": [...]}``."""
+    """Train and score each variant, ``config.seeds`` times (training seeds embed_config.seed + i).
+
+    Returns ``{name: mse, ...}`` (world joint MSE, mean over the seeds, starts and frames) and
+    ``"per_seed": {name: [mse of each seed]}``, ``"std": {name: std over the seeds}``, ``"curves":
+    {name: [frames]}`` (mean over seeds and starts), ``"median": {name: median over the seeds' starts
+    of each rollout's mean}``, ``"local"`` and ``"root"`` ({name: mean}, see ``rollout_errors``),
+    ``"train_s"``, ``"rollout_s"`` (summed over the seeds), ``"regions": {name: [4][4]}`` (selection
+    frequencies on the demonstration, pooled over the seeds), ``"region_names"``, ``"starts"``
+    (the start frames) and ``"seeds"``.
+    """
     data = clip_tensors(clip, mvae, device)
     if data.num_frames < config.frames + 2:
         raise BuddyError(f"{clip.source}: {data.num_frames} frames, need at least {config.frames + 2} for the rollouts")
+    if config.seeds < 1:
+        raise BuddyError(f"the ablation needs at least one training seed, got {config.seeds}")
     starts = np.random.default_rng(config.seed).integers(0, data.num_frames - config.frames - 1, size=config.starts)
-    result: dict = {"curves": {}, "median": {}, "train_s": {}, "rollout_s": {}, "regions": {}}
+    seeds = [embed_config.seed + i for i in range(config.seeds)]
+    result: dict = {key: {} for key in ("per_seed", "std", "curves", "median", "local", "root", "train_s",
+                                        "rollout_s", "regions")}
     for variant in variants:
-        t0 = time.perf_counter()
-        predictor, _ = train_embedding(clip, variant, mvae, embed_config, device, progress)
-        t1 = time.perf_counter()
-        errors = rollout_error(predictor, mvae, data, starts, config.frames, config.chunk)
-        result["train_s"][variant.name] = round(t1 - t0, 2)
-        result["rollout_s"][variant.name] = round(time.perf_counter() - t1, 2)
-        result[variant.name] = float(errors.mean())
-        result["curves"][variant.name] = errors.mean(0).tolist()
-        result["median"][variant.name] = float(np.median(errors.mean(1)))
-        if variant.mode == "learned" and variant.edges > 1:
-            result["regions"][variant.name] = region_frequency(demonstration_selection(predictor, data)).tolist()
+        world, local, root, train_s, rollout_s = [], [], [], 0.0, 0.0
+        counts = np.zeros((len(BODY_REGIONS), len(BODY_REGIONS)))
+        for seed in seeds:
+            t0 = time.perf_counter()
+            predictor, _ = train_embedding(clip, variant, mvae, replace(embed_config, seed=seed), device, progress)
+            t1 = time.perf_counter()
+            errors = rollout_errors(predictor, mvae, data, starts, config.frames, config.chunk)
+            train_s += t1 - t0
+            rollout_s += time.perf_counter() - t1
+            world.append(errors["world"])
+            local.append(float(errors["local"].mean()))
+            root.append(float(errors["root"].mean()))
+            if variant.mode == "learned" and variant.edges > 1:
+                counts += region_counts(demonstration_selection(predictor, data))
+        per_seed = [float(w.mean()) for w in world]
+        result[variant.name] = float(np.mean(per_seed))
+        result["per_seed"][variant.name] = per_seed
+        result["std"][variant.name] = float(np.std(per_seed))
+        result["curves"][variant.name] = np.mean([w.mean(0) for w in world], 0).tolist()
+        result["median"][variant.name] = float(np.median(np.concatenate([w.mean(1) for w in world])))
+        result["local"][variant.name] = float(np.mean(local))
+        result["root"][variant.name] = float(np.mean(root))
+        result["train_s"][variant.name] = round(train_s, 2)
+        result["rollout_s"][variant.name] = round(rollout_s, 2)
+        if counts.sum() > 0:
+            result["regions"][variant.name] = (counts / counts.sum()).tolist()
     result["region_names"] = list(BODY_REGIONS)
+    result["starts"] = starts.tolist()
+    result["seeds"] = seeds
     return result

@@ -4,12 +4,19 @@ The predictor (``selector.InteractionPredictor``) is trained on short rollouts o
 at once from random frames of the clip: each step builds both characters' graphs from the current
 (ground-truth or predicted) world poses, predicts each character's next pose with the same model,
 and places the predictions in the world by integrating their root deltas. Scheduled sampling as
-in the MVAE (teacher forcing, a ramp, then autoregressive). The loss is the MSE of the normalised
-next poses plus ``consistency`` (lambda) times the variance over frames of the Gumbel-softmax
-outputs (graph consistency). The Gumbel noise of the selection is annealed linearly from 1 to 0
-over the first ``noise_end`` of the iterations, so the last ones train on the argmax selections
-that the EIG and the rollouts use. The graph features carry no gradient (they come from a Warp kernel);
-gradients reach the selection through the straight-through attention.
+in the MVAE (teacher forcing, a ramp, then autoregressive), per sample: a teacher-forced sample
+goes on from the demonstration's full state (pose and root), a sampled one from its prediction.
+
+The loss per step is the MSE of the normalised next poses, plus ``world_weight`` times the MSE of
+the predicted world joint positions (m^2; the root state carries its gradient along the horizon, so
+root drift is trained against: the rollout score is dominated by it, while the root deltas are 3 of
+the 69 pose numbers), plus ``consistency`` (lambda) times the graph consistency: the variance over
+the batch's frames of the heads' one-hot (straight-through) outputs. The Gumbel noise of the
+selection is ``noise`` times a factor annealed linearly from 1 to 0 over the first ``noise_end`` of
+the iterations, so the last ones train on the argmax selections that the EIG and the rollouts use.
+The edge features are standardised per component on the clip's demonstration graph. The graph
+features carry no gradient (they come from a Warp kernel); gradients reach the selection through
+the straight-through attention.
 
 The EIG's edges at frame t are character 1's selection on the demonstration (eval mode: argmax,
 no noise), written as (vertex of character 1, vertex of character 2); edge 0 is the root edge.
@@ -47,15 +54,20 @@ class EmbedConfig:
     key_dim: int = 32
     lr: float = 1e-3
     tau: float = 1.0
+    normalise_graph: bool = True
     consistency: float = 0.1
+    world_weight: float = 100.0
     teacher_fraction: float = 0.2
     ramp_fraction: float = 0.3
+    noise: float = 1.0
     noise_end: float = 0.8
     seed: int = 0
 
     @classmethod
     def quick(cls) -> "EmbedConfig":
-        return cls(iterations=300, hidden=64, key_dim=16)
+        # no world-position term: with it the small quick models diverged in more rollouts (4 of 18
+        # models against 1 of 18, handshake, 3 seeds)
+        return cls(iterations=300, hidden=64, key_dim=16, world_weight=0.0)
 
     # The scheduled-sampling schedule reads these names (shared with MVAEConfig).
     @property
@@ -115,6 +127,8 @@ def train_embedding(
     predictor = InteractionPredictor(
         variant, mvae.decoder, mvae.config.latent, config.hidden, config.key_dim, seed=config.seed, tau=config.tau
     ).to(device)
+    if config.normalise_graph:
+        predictor.fit_graph_normaliser(character_frame_graph(data.positions, data.root_xy, data.yaw))
     params = [p for p in predictor.parameters() if p.requires_grad]
     optimiser = torch.optim.Adam(params, lr=config.lr)
     history: list[dict] = []
@@ -127,25 +141,39 @@ def train_embedding(
         root_xy, yaw = data.root_xy[starts], data.yaw[starts]
         p_sample = sampling_probability(it, config)
         if predictor.selector is not None:
-            predictor.selector.noise_scale = max(0.0, 1.0 - it / max(config.noise_end * config.iterations, 1.0))
+            predictor.selector.noise_scale = config.noise * max(0.0, 1.0 - it / max(config.noise_end * config.iterations, 1.0))
         recon = pose.new_zeros(())
+        world = pose.new_zeros(())
         variance = pose.new_zeros(())
         for s in range(config.horizon):
-            target = data.poses[starts + s + 1]
+            frame = starts + s + 1
+            target = data.poses[frame]
             pred, selection = predict_both(predictor, pose, positions, root_xy, yaw)
             recon = recon + ((pred - target) ** 2).mean()
-            if selection is not None and selection.soft.shape[1] > 1:
-                soft = selection.soft[:, 1:].reshape(config.batch, 2, -1, selection.soft.shape[-1])
-                variance = variance + soft.var(dim=0).sum(-1).mean()
-            use_pred = (torch.rand(config.batch, 1, 1, device=device) < p_sample).to(pred.dtype)
-            pose = use_pred * pred + (1.0 - use_pred) * target
-            positions, root_xy, yaw = integrate(mvae.denormalise(pose.detach()), root_xy, yaw)
-        loss = (recon + config.consistency * variance) / config.horizon
+            # the prediction placed in the world from the current (possibly predicted) root state;
+            # the root state keeps its gradient, so drift over the horizon is trained against
+            pred_positions, pred_root, pred_yaw = integrate(mvae.denormalise(pred), root_xy, yaw)
+            world = world + ((pred_positions - data.positions[frame]) ** 2).mean()
+            if selection is not None and selection.hard.shape[1] > 1:
+                # graph consistency: variance over the batch's frames of the heads' one-hot outputs
+                # (straight-through), summed over the edges: 1 - sum_e p_e^2 for a head that picks edge
+                # e in a fraction p_e of the frames, 0 when it keeps one edge. (On the softmax instead,
+                # a flat, uninformative attention would minimise it while the argmax switches freely.)
+                hard = selection.hard[:, 1:].reshape(config.batch, 2, -1, selection.hard.shape[-1])
+                variance = variance + hard.var(dim=0, unbiased=False).sum(-1).mean()
+            # scheduled sampling per sample: go on from the prediction, or from the demonstration's state
+            use_pred = torch.rand(config.batch, 1, device=device) < p_sample
+            pose = torch.where(use_pred[..., None], pred, target)
+            root_xy = torch.where(use_pred[..., None], pred_root, data.root_xy[frame])
+            yaw = torch.where(use_pred, pred_yaw, data.yaw[frame])
+            positions = torch.where(use_pred[..., None, None], pred_positions.detach(), data.positions[frame])
+        loss = (recon + config.world_weight * world + config.consistency * variance) / config.horizon
         optimiser.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 10.0)
         optimiser.step()
         history.append({"iteration": it + 1, "recon": recon.item() / config.horizon,
+                        "world": world.item() / config.horizon,
                         "variance": variance.item() / config.horizon})
         bar.set_postfix(recon=f"{history[-1]['recon']:.4f}")
     return predictor.eval(), history

@@ -42,9 +42,11 @@ def plot_ablation(result: dict, names: list[str], path: str | os.PathLike) -> No
     """Bar chart of the mean rollout MSE per variant and the per-frame curves."""
     fig, (bars, curves) = plt.subplots(1, 2, figsize=(11, 4))
     values = [result[n] for n in names]
-    bars.bar(names, values, color=["#888" if n in ("E0", "ER") else "#3b75af" for n in names])
-    bars.set_ylabel("rollout MSE of joint positions (m$^2$)")
-    bars.set_title("ablation: mean over rollout frames")
+    std = [result.get("std", {}).get(n, 0.0) for n in names]
+    bars.bar(names, values, yerr=std, capsize=3, color=["#888" if n in ("E0", "ER") else "#3b75af" for n in names])
+    bars.set_ylabel("rollout MSE of world joint positions (m$^2$)")
+    seeds = len(result.get("seeds", [])) or 1
+    bars.set_title(f"ablation: mean over rollout frames and {seeds} seed(s) (bars: std over seeds)")
     for n in names:
         curves.plot(np.arange(1, len(result["curves"][n]) + 1), result["curves"][n], label=n)
     curves.set_xlabel("rollout frame")

@@ -3,7 +3,9 @@
 Per character k and frame t the query is the encoded current pose of k; the keys are the 484
 edges of the full interaction graph, each encoded on its own (an MLP of its 6-D feature plus a
 learned embedding of its index, so that edges with similar geometry stay distinguishable); the
-values are the raw 6-D edge features. Each attention head picks exactly one edge with a hard
+values are the 6-D edge features (standardised per component with one affine map for all edges,
+fitted on the clip's demonstration graph: ``InteractionPredictor.fit_graph_normaliser``; keys and
+values both see them). Each attention head picks exactly one edge with a hard
 Gumbel-softmax (one-hot forward, soft gradients backward: straight-through); head 0 is fixed to
 the root edge, pelvis to pelvis. The picked features go through a graph encoder to a latent z,
 and the pretrained MVAE decoder turns (pose_t, z) into pose_t+1.
@@ -90,10 +92,12 @@ ABLATION_VARIANTS: tuple[GraphVariant, ...] = (
 
 @dataclass
 class Selection:
-    """What the attention picked. index [N, heads] edge numbers; soft [N, heads, 484] the (Gumbel-)softmax."""
+    """What the attention picked. index [N, heads] edge numbers; soft [N, heads, 484] the (Gumbel-)softmax;
+    hard [N, heads, 484] the one-hot outputs with straight-through gradients (what the heads feed on)."""
 
     index: torch.Tensor
     soft: torch.Tensor
+    hard: torch.Tensor
 
 
 class EdgeSelector(nn.Module):
@@ -115,10 +119,17 @@ class EdgeSelector(nn.Module):
         self.edge_embedding = nn.Parameter(torch.randn(NUM_EDGES, key_dim) * 0.1)
 
     def logits(self, pose: torch.Tensor, graph: torch.Tensor) -> torch.Tensor:
-        """pose [N, 69] (normalised), graph [N, 484, 6] -> attention logits [N, heads - 1, 484]."""
+        """pose [N, 69] (normalised), graph [N, 484, 6] (normalised) -> attention logits [N, heads - 1, 484].
+
+        q . key(f_e) with key = W2 elu(W1 f_e + b1) + b2 + embedding_e, computed as (q W2) . elu(...) +
+        q . (b2 + embedding_e): the same numbers without the [N, 484, key_dim]^2 product.
+        """
         q = self.query(pose).reshape(pose.shape[0], -1, self.key_dim)[:, : self.heads - 1]
-        k = self.key(graph) + self.edge_embedding
-        return torch.einsum("nhd,ned->nhe", q, k) / math.sqrt(self.key_dim)
+        first, last = self.key[0], self.key[-1]
+        hidden = nn.functional.elu(first(graph))  # [N, 484, key_dim]
+        q_last = q @ last.weight  # [N, heads - 1, key_dim]
+        logits = torch.einsum("nhd,ned->nhe", q_last, hidden) + (q @ (last.bias[:, None] + self.edge_embedding.T))
+        return logits / math.sqrt(self.key_dim)
 
     def forward(self, pose: torch.Tensor, graph: torch.Tensor) -> tuple[torch.Tensor, Selection]:
         """-> (one-hot attention [N, heads, 484] with straight-through gradients, Selection).
@@ -130,7 +141,7 @@ class EdgeSelector(nn.Module):
         root = torch.zeros(N, 1, NUM_EDGES, dtype=graph.dtype, device=graph.device)
         root[:, 0, ROOT_EDGE] = 1.0
         if self.heads == 1:
-            return root, Selection(torch.zeros(N, 1, dtype=torch.long, device=graph.device), root)
+            return root, Selection(torch.zeros(N, 1, dtype=torch.long, device=graph.device), root, root)
         logits = self.logits(pose, graph)
         if self.training and self.noise_scale > 0.0:
             uniform = torch.rand_like(logits).clamp(1e-9, 1.0 - 1e-9)
@@ -141,7 +152,8 @@ class EdgeSelector(nn.Module):
         # straight-through: exactly one-hot forward ((soft - soft) is exactly 0), soft gradients backward
         attention = hard + (soft - soft.detach())
         index = torch.cat([torch.full((N, 1), ROOT_EDGE, dtype=index.dtype, device=index.device), index], 1)
-        return torch.cat([root, attention], 1), Selection(index, torch.cat([root, soft], 1))
+        attention = torch.cat([root, attention], 1)
+        return attention, Selection(index, torch.cat([root, soft], 1), attention)
 
 
 class InteractionPredictor(nn.Module):
@@ -163,15 +175,27 @@ class InteractionPredictor(nn.Module):
         else:
             fixed = torch.zeros(0, dtype=torch.long)
         self.register_buffer("fixed_edges", fixed)
+        # per-component scale of the edge features (relative position, midpoint) fitted on the clip's
+        # demonstration graph (``fit_graph_normaliser``): keys and values see features of unit scale
+        self.register_buffer("graph_mean", torch.zeros(EDGE_DIM))
+        self.register_buffer("graph_std", torch.ones(EDGE_DIM))
         self.graph_encoder = mlp([POSE_DIM + variant.feature_count * EDGE_DIM, hidden, hidden, latent])
         self.decoder = decoder
         for p in self.decoder.parameters():
             p.requires_grad_(False)
 
+    def fit_graph_normaliser(self, graph: torch.Tensor) -> None:
+        """graph [..., 484, 6] raw features: the mean and standard deviation of each of the 6 components
+        over all edges and frames (one affine map for every edge, so edges stay comparable)."""
+        flat = graph.reshape(-1, EDGE_DIM)
+        self.graph_mean.copy_(flat.mean(0))
+        self.graph_std.copy_(flat.std(0).clamp_min(1e-4))
+
     def forward(self, pose: torch.Tensor, graph: torch.Tensor) -> tuple[torch.Tensor, Selection | None]:
-        """pose [N, 69] normalised, graph [N, 484, 6] -> (next pose [N, 69] normalised, selection)."""
+        """pose [N, 69] normalised, graph [N, 484, 6] raw -> (next pose [N, 69] normalised, selection)."""
         selection = None
         mode = self.variant.mode
+        graph = (graph - self.graph_mean) / self.graph_std
         if mode == "none":
             features = graph.new_zeros(pose.shape[0], 0)
         elif mode == "full":
