@@ -443,6 +443,7 @@ def measure(
     cn = mujoco_c_rate(agents, worlds, steps, threads=cores, options=options) if cores > 1 else c1
     best_c = max(c1["world_steps_per_s"], cn["world_steps_per_s"])
     on_cpu = device == "cpu"
+    solver_options = pair_solver_options(embodiments, options)
     row = {
         "agents": list(agents),
         "worlds": worlds,
@@ -450,8 +451,8 @@ def measure(
         "device": device,
         "cuda_graph": newton_result["cuda_graph"],
         "cuda_graph_error": newton_result["cuda_graph_error"],
-        "solver_options": pair_solver_options(embodiments, options),
-        "options_newton_only": sorted(k for k in pair_solver_options(embodiments, options) if k not in _MJ_OPTIONS),
+        "solver_options": solver_options,
+        "options_newton_only": sorted(k for k in solver_options if k not in _MJ_OPTIONS),
         "load_average_1min": os.getloadavg()[0],
         "world_steps_per_s": newton_result["world_steps_per_s"],
         "tracking_error_max_rad": newton_result["tracking_error_max_rad"],

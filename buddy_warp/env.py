@@ -48,7 +48,7 @@ from buddy_warp.correspondence import correspond
 from buddy_warp.eig import EmbeddedGraph
 from buddy_warp.embodiments import ROOT_COORDS, Embodiment, get_embodiment
 from buddy_warp.errors import BuddyError
-from buddy_warp.retarget import human_morphology_length
+from buddy_warp.retarget import body_scale, human_morphology_length
 from buddy_warp.skeleton import JOINT_INDEX, NUM_JOINTS
 from buddy_warp.world import AgentSlot, PairWorld, build_pair_world, pair_solver_options
 from kernels.interaction_graph import embedded_graph_features_from_body_q
@@ -256,11 +256,11 @@ class InteractionEnv:
         human_lengths = [human_morphology_length(positions[:, a]) for a in range(2)]
         human_length = 0.5 * (human_lengths[0] + human_lengths[1])
         if not min(human_lengths) > 0:
-            raise BuddyError(f"{self.eig.clip.source}: the demonstrators' morphology length is not positive ({human_length})")
+            raise BuddyError(f"{self.eig.clip.source}: the demonstrators' morphology length is not positive ({human_lengths})")
         self.L_ref = torch.full((self.num_worlds,), human_length, device=self.device)
         # resets place agent a at its demonstrator's pelvis scaled by L_a / L_human_a about the
         # world origin (as the IK baseline does), so a smaller body starts at the normalised spacing
-        self.align_scale = tuple(e.morphology_length / h for e, h in zip(self.embodiments, human_lengths))
+        self.align_scale = tuple(body_scale(e, positions[:, a]) for a, e in enumerate(self.embodiments))
         self._future = self._tensor(self.future_frames, torch.int64)
 
     def _vertex_table(self) -> tuple[np.ndarray, np.ndarray]:

@@ -32,6 +32,11 @@ _ROOT_WEIGHT = 3.0  # the root leads: a body that cannot reach every end effecto
 _ORIENTATION_WEIGHT = {"humanoid": 0.3, "child": 0.3, "go2ar": 0.3, "stretch": 0.05}
 
 
+def body_scale(embodiment: Embodiment, positions: np.ndarray) -> float:
+    """L_body / L_human: the factor that maps a demonstrator's positions [T, 22, 3] to the body's size."""
+    return embodiment.morphology_length / human_morphology_length(positions)
+
+
 def human_morphology_length(positions: np.ndarray) -> float:
     """L of a demonstrator: the SMPL rest pelvis height scaled by its bone lengths. positions [T, 22, 3]."""
     scale = np.median(skeleton.bone_lengths(positions).sum(-1)) / skeleton.rest_bone_lengths().sum()
@@ -190,7 +195,7 @@ def ik_retarget(
     positions = np.asarray(clip.positions[:, person], dtype=np.float64)  # [T, 22, 3]
     ik = _ik_model(embodiment.name)
     corr = correspond(embodiment)
-    scale = embodiment.morphology_length / human_morphology_length(positions)
+    scale = body_scale(embodiment, positions)
 
     # Targets: the root and each SMPL end effector, at the demonstrator's scaled positions.
     targets = [0] + [skeleton.JOINT_INDEX[e] for e in skeleton.END_EFFECTORS]

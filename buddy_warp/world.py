@@ -41,7 +41,7 @@ DEFAULT_SOLVER_OPTIONS: dict = {"njmax": 400, "nconmax": 128}
 
 def pair_solver_options(embodiments, overrides: dict | None = None) -> dict:
     """``DEFAULT_SOLVER_OPTIONS`` for a pair, with ``nconmax`` raised to the two agents' summed
-    ``contact_capacity`` where that is larger (a Go2Ar pair makes ~136 contacts standing), then
+    ``contact_capacity`` where that is larger (a Go2Ar pair makes ~188 contacts a world standing), then
     ``overrides``."""
     options = dict(DEFAULT_SOLVER_OPTIONS)
     options["nconmax"] = max(options["nconmax"], sum(e.contact_capacity for e in embodiments))

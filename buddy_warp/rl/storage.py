@@ -76,8 +76,8 @@ class RolloutStorage:
         rewards: torch.Tensor,
         dones: torch.Tensor,
         time_outs: torch.Tensor,
-        action_means: torch.Tensor | None = None,
-        action_stds: torch.Tensor | None = None,
+        action_means: torch.Tensor,
+        action_stds: torch.Tensor,
     ) -> None:
         if self.step >= self.steps:
             raise RuntimeError("rollout storage is full; call clear() after the update")
@@ -90,9 +90,8 @@ class RolloutStorage:
         self.rewards[t] = rewards
         self.dones[t] = dones.to(self.dones.dtype)
         self.time_outs[t] = time_outs.to(self.time_outs.dtype)
-        if action_means is not None:
-            self.action_means[t] = action_means
-            self.action_stds[t] = action_stds
+        self.action_means[t] = action_means
+        self.action_stds[t] = action_stds
         self.step += 1
 
     def compute_returns(self, last_values: torch.Tensor, gamma: float, lam: float) -> None:
