@@ -41,6 +41,33 @@ ROOT_COORDS = 7
 ROOT_DOFS = 6
 
 
+def register_geom_priority(builder) -> None:
+    """Let the MJCF import read a geom's MuJoCo contact ``priority``, and SolverMuJoCo pass it on.
+
+    MuJoCo combines the friction of two touching geoms by their maximum unless one has the higher
+    priority: without it the Stretch's low-friction caster drags over the floor at the floor's
+    friction (1.0), its wheels slip, and it drives at ~half the commanded speed and turns at a third
+    of the commanded rate. Only this one attribute is registered (not all of SolverMuJoCo's), so
+    nothing else of the imported models changes.
+    """
+    import warp as wp
+    from newton import Model, ModelBuilder
+
+    if "mujoco:geom_priority" in getattr(builder, "custom_attributes", {}):
+        return
+    builder.add_custom_attribute(
+        ModelBuilder.CustomAttribute(
+            name="geom_priority",
+            frequency=Model.AttributeFrequency.SHAPE,
+            assignment=Model.AttributeAssignment.MODEL,
+            dtype=wp.int32,
+            default=0,
+            namespace="mujoco",
+            mjcf_attribute_name="priority",
+        )
+    )
+
+
 @dataclass(frozen=True)
 class GraphVertex:
     """A point of the embodiment that stands for a joint of the interaction graph.
@@ -300,6 +327,7 @@ class Embodiment:
             shape=builder.shape_count,
             art=builder.articulation_count,
         )
+        register_geom_priority(builder)
         builder.add_mjcf(self.mjcf_text(), xform=xform, enable_self_collisions=False, parse_visuals=False)
         layout = AgentLayout(
             body_start=start["body"],

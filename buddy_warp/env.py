@@ -26,8 +26,9 @@ Observation of agent a (all in its heading frame: the yaw of its root, z up):
   joint positions relative to neutral (action_dim; 0 for velocity-driven wheels), joint velocities
   (action_dim), partner root position (3), partner heading (cos, sin) (2), partner root velocity (3),
   the reference EIG features at ``future_frames`` ahead (len(future_frames) * k * 6: the relative
-  vector and the midpoint relative to own root xy, divided by L_ref), the agents' own current EIG
-  features the same way divided by L_sim (k * 6), and the fraction of the episode left (1).
+  vector / L_ref and the midpoint / L_ref relative to own root xy / L_sim, i.e. in the normalised
+  units the reward compares in), the agents' own current EIG features (relative vector and midpoint
+  relative to own root xy, / L_sim; k * 6), and the fraction of the episode left (1).
 The critic observes both agents' observations concatenated.
 
 Reward normalisers: L_sim of a world is the mean of its two embodiments' morphology lengths; L_ref the
@@ -594,9 +595,12 @@ class InteractionEnv:
             partner_pos = rotate_z(root_pos[b] - own_xy, cos, sin)  # xy relative, z the partner's height
             rel_yaw = yaw[b] - yaw[a]
             partner_vel = rotate_z(body_qd[:, roots[b], :3], cos, sin)
-            ref_rel = rotate_z(ref[..., :3], cos[:, None, None], sin[:, None, None])
-            ref_mid = rotate_z(ref[..., 3:] - own_xy[:, None, None], cos[:, None, None], sin[:, None, None])
-            ref_obs = torch.cat((ref_rel, ref_mid), dim=-1) / self.L_ref[:, None, None, None]
+            # the reference in its own units (/ L_ref), the midpoint relative to own root in ours (/ L_sim):
+            # both are then in the normalised frame the reward compares them in
+            inv_ref, inv_sim = 1.0 / self.L_ref[:, None, None, None], 1.0 / self.L_sim[:, None, None, None]
+            ref_rel = rotate_z(ref[..., :3] * inv_ref, cos[:, None, None], sin[:, None, None])
+            ref_mid = rotate_z(ref[..., 3:] * inv_ref - own_xy[:, None, None] * inv_sim, cos[:, None, None], sin[:, None, None])
+            ref_obs = torch.cat((ref_rel, ref_mid), dim=-1)
             sim_rel = rotate_z(self._sim_features[..., :3], cos[:, None], sin[:, None])
             sim_mid = rotate_z(self._sim_features[..., 3:] - own_xy[:, None], cos[:, None], sin[:, None])
             sim_obs = torch.cat((sim_rel, sim_mid), dim=-1) / self.L_sim[:, None, None]

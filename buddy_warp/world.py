@@ -16,7 +16,7 @@ import newton
 import numpy as np
 import warp as wp
 
-from buddy_warp.embodiments import ROOT_COORDS, ROOT_DOFS, Embodiment
+from buddy_warp.embodiments import ROOT_COORDS, ROOT_DOFS, Embodiment, register_geom_priority
 from buddy_warp.errors import BuddyError
 
 #: Template spacing of agent 1 from agent 0 (m), so the built default pose does not overlap; every
@@ -124,6 +124,7 @@ def build_pair_world(embodiments: tuple[Embodiment, Embodiment], num_worlds: int
         raise BuddyError(f"num_worlds must be at least 1, got {num_worlds}")
     pair, slots = build_pair_builder(embodiments)
     scene = newton.ModelBuilder()
+    register_geom_priority(scene)
     scene.add_ground_plane()
     scene.replicate(pair, copy_count=num_worlds)
     model = scene.finalize(device=device)

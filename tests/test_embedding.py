@@ -105,28 +105,83 @@ def test_character_graph_swaps_roles_for_character_two_in_its_heading_frame(clip
 
 
 @pytest.mark.parametrize("training", [True, False])
-def test_hard_attention_selects_exactly_one_edge_per_head_and_head_zero_is_root(training):
+def test_hard_attention_selects_exactly_one_distinct_edge_per_head_and_head_zero_is_root(training):
     torch.manual_seed(0)
     selector = EdgeSelector(heads=4, hidden=16, key_dim=8).train(training)
-    pose, graph = torch.randn(5, 69), torch.randn(5, NUM_EDGES, 6)
+    with torch.no_grad():
+        selector.prior[:] = 0.0
+        selector.prior[:, 5] = 50.0  # every head prefers edge 5: the heads after the first must pick others
+    pose, graph = torch.randn(5, 69), torch.randn(5, NUM_EDGES, 7)
     attention, selection = selector(pose, graph)
     assert attention.shape == (5, 4, NUM_EDGES) and selection.index.shape == (5, 4)
     one_hot = torch.nn.functional.one_hot(selection.index, NUM_EDGES).float()
     assert torch.equal(attention, one_hot)
-    assert torch.all(selection.index[:, 0] == 0)
+    assert torch.all(selection.index[:, 0] == 0) and torch.all(selection.index[:, 1] == 5)
+    assert all(len(set(row)) == 4 for row in selection.index.tolist())
     picked = torch.einsum("nhe,nef->nhf", attention, graph)
     assert torch.equal(picked, graph[torch.arange(5)[:, None], selection.index])
+
+
+def test_relaxed_phase_feeds_the_soft_sample_and_keeps_one_hot_picks():
+    torch.manual_seed(0)
+    selector = EdgeSelector(heads=3, hidden=16, key_dim=8).train()
+    selector.hard = False
+    attention, selection = selector(torch.randn(4, 69), torch.randn(4, NUM_EDGES, 7))
+    torch.testing.assert_close(attention[:, 1:], selection.soft[:, 1:])
+    assert torch.all(attention[:, 1:].max(-1).values < 1.0)
+    torch.testing.assert_close(selection.hard, torch.nn.functional.one_hot(selection.index, NUM_EDGES).float())
+
+
+def test_graph_consistency_is_zero_for_a_constant_pick_and_largest_for_a_flat_attention():
+    from buddy_warp.embedding.embed import graph_consistency
+    from buddy_warp.embedding.selector import Selection
+
+    batch, heads = 6, 3
+    constant = torch.zeros(batch * 2, heads, NUM_EDGES)
+    constant[:, :, 7] = 1.0
+    flat = torch.full((batch * 2, heads, NUM_EDGES), 1.0 / NUM_EDGES)
+    changing = torch.nn.functional.one_hot(torch.arange(batch * 2 * heads).reshape(batch * 2, heads), NUM_EDGES).float()
+    value = {name: float(graph_consistency(Selection(None, soft, soft), batch))
+             for name, soft in (("constant", constant), ("flat", flat), ("changing", changing))}
+    assert value["constant"] == pytest.approx(0.0, abs=1e-6)
+    assert value["flat"] == pytest.approx(1.0 - 1.0 / NUM_EDGES, abs=1e-5)
+    assert value["changing"] == pytest.approx(1.0 - 1.0 / batch, abs=1e-5)
 
 
 def test_gradients_flow_through_the_hard_selection_to_the_query_and_keys():
     torch.manual_seed(0)
     selector = EdgeSelector(heads=3, hidden=16, key_dim=8).train()
-    pose, graph = torch.randn(6, 69), torch.randn(6, NUM_EDGES, 6)
+    pose, graph = torch.randn(6, 69), torch.randn(6, NUM_EDGES, 7)
     attention, _ = selector(pose, graph)
     (torch.einsum("nhe,nef->nhf", attention, graph) ** 2).sum().backward()
     for module in (selector.query, selector.key):
         grads = [p.grad for p in module.parameters()]
         assert all(g is not None for g in grads) and sum(float(g.abs().sum()) for g in grads) > 0
+    assert selector.log_scale.grad is not None and selector.prior.grad.abs().sum() > 0
+
+
+def test_trained_selection_leaves_the_uniform_attention_and_picks_consistent_edges(clips, tiny_mvae_path):
+    """The bug this guards against: the attention stayed within ~0.1 of flat over 484 edges (top
+    probability ~0.002), so the picks were noise. A short training must make it decisive."""
+    from buddy_warp.embedding.embed import EmbedConfig, clip_tensors, demonstration_selection, train_embedding
+
+    mvae = load_mvae(tiny_mvae_path)
+    config = EmbedConfig(iterations=80, batch=16, horizon=2, hidden=16, key_dim=8, world_weight=0.0)
+    predictor, history = train_embedding(clips[0], GraphVariant("E3", "learned", 3), mvae, config, progress=False)
+    data = clip_tensors(clips[0], mvae)
+    graph = character_frame_graph(data.positions, data.root_xy, data.yaw).reshape(-1, NUM_EDGES, 6)
+    with torch.no_grad():
+        unit = (graph - predictor.graph_mean) / predictor.graph_std
+        length = (graph[..., :3].norm(dim=-1, keepdim=True) - predictor.length_mean) / predictor.length_std
+        logits = predictor.selector.logits(data.poses.reshape(-1, 69), torch.cat([unit, length], -1))
+    top = torch.softmax(logits, -1).max(-1).values.mean()
+    assert top > 0.5  # uniform: 1/484 = 0.002
+    selection = demonstration_selection(predictor, data)  # [T, 2, 3]
+    assert np.all(selection[..., 0] == 0) and np.all(selection[..., 1] != selection[..., 2])
+    # consistent over time: the most frequent pick of each learned head covers a good share of the frames
+    for head in (1, 2):
+        assert np.bincount(selection[:, 0, head]).max() > 0.2 * len(selection)
+    assert history[-1]["variance"] < history[0]["variance"]
 
 
 def test_predictor_shapes_for_every_ablation_variant(tiny_mvae_path):

@@ -14,6 +14,7 @@ import sys
 import mujoco
 import numpy as np
 import pytest
+import torch
 
 from buddy_warp import skeleton
 from buddy_warp.clip import InteractionClip
@@ -200,11 +201,15 @@ def test_stretch_drives_forward_with_both_wheels_turning(side_by_side_run):
     e = get_embodiment("stretch")
     names = [j.name for j in e.actuated_joints]
     moved = q_end[lay.coord_start : lay.coord_start + 2] - q0[lay.coord_start : lay.coord_start + 2]
-    assert moved[0] > 0.15  # forward is +x; 3 rad/s x 0.0508 m for 3 s is at most 0.46 m
-    assert abs(moved[1]) < 0.1 * moved[0]
+    assert abs(moved[1]) < 0.05 * moved[0]
+    turned = []
     for wheel in ("left_wheel", "right_wheel"):
-        turned = q_end[lay.coord_start + ROOT_COORDS + names.index(wheel)]
-        assert 0.5 * WHEEL_SPEED * SIM_SECONDS < turned < 1.05 * WHEEL_SPEED * SIM_SECONDS
+        turned.append(q_end[lay.coord_start + ROOT_COORDS + names.index(wheel)])
+        assert 0.9 * WHEEL_SPEED * SIM_SECONDS < turned[-1] < 1.05 * WHEEL_SPEED * SIM_SECONDS
+    # forward is +x; the wheels roll without slipping: the caster (priority over the floor's friction)
+    # does not drag the base
+    rolled = 0.5 * (turned[0] + turned[1]) * 0.0508
+    assert 0.95 * rolled < moved[0] < 1.02 * rolled
 
 
 def test_go2ar_stands_on_four_feet(side_by_side_run):
@@ -333,3 +338,37 @@ def test_ik_retarget_keeps_the_stretch_on_the_floor_and_rolls_its_wheels():
     rolled = (np.diff(left) + np.diff(right)) / 2 * 0.0508  # wheel radius
     assert np.abs(forward).sum() > 0.05
     assert np.allclose(rolled, forward, atol=1e-4)
+
+
+def test_stretch_turns_in_place_at_the_commanded_rate():
+    """Opposite wheel speeds turn the base about its wheel axle at 2 r w / track, without drifting."""
+    import newton
+    import warp as wp
+
+    from buddy_warp.env import yaw_of
+
+    e = get_embodiment("stretch")
+    scene = newton.ModelBuilder()
+    scene.add_ground_plane()
+    lay = e.add_to_builder(scene, wp.transform_identity())
+    model = scene.finalize(device="cpu")
+    s0, s1, control = model.state(), model.state(), model.control()
+    newton.eval_fk(model, model.joint_q, model.joint_qd, s0)
+    names = [j.name for j in e.actuated_joints]
+    target_qd = control.joint_target_qd.numpy()
+    target_qd[lay.dof_start + 6 + names.index("left_wheel")] = -WHEEL_SPEED
+    target_qd[lay.dof_start + 6 + names.index("right_wheel")] = WHEEL_SPEED
+    control.joint_target_qd.assign(target_qd)
+    solver = newton.solvers.SolverMuJoCo(model, njmax=200, nconmax=64)
+    steps = int(1.0 / SIM_DT)
+    yaw, xy = [], []
+    for _ in range(steps):
+        solver.step(s0, s1, control, None, SIM_DT)
+        s0, s1 = s1, s0
+        q = s0.joint_q.numpy()[lay.coord_start : lay.coord_start + ROOT_COORDS]
+        yaw.append(float(yaw_of(torch.as_tensor(q[3:7]))))
+        xy.append(q[:2].copy())
+    rate = np.diff(np.unwrap(yaw))[steps // 4 :].mean() / SIM_DT  # after the wheels have spun up
+    commanded = 2 * 0.0508 * WHEEL_SPEED / (2 * 0.17035)
+    assert 0.9 * commanded < rate < 1.02 * commanded
+    assert np.linalg.norm(xy[-1] - xy[0]) < 0.03

@@ -6,7 +6,9 @@
      wheels r 0.0508 m at y +-0.17035, caster at x -0.245, mast at (-0.067, 0.135), head at 1.33 m,
      lift range 1.1 m starting 0.195 m above the floor, gripper grasp centre 0.205 m beyond and
      0.169 m below the arm's last segment. The base body holds the base, the mast and the head.
-     Position actuators drive the lift and the arm; velocity actuators drive the wheels. -->
+     Position actuators drive the lift and the arm; velocity actuators drive the wheels. The caster
+     stands for a free-swivelling wheel: low friction, with contact priority so that MuJoCo uses its
+     friction rather than the floor's (the maximum of the two otherwise). -->
 <mujoco model="stretch">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.004166667" integrator="implicitfast"/>
@@ -19,7 +21,7 @@
       <freejoint name="root"/>
       <inertial pos="-0.082 0.017 0.152" mass="20.39" diaginertia="2.0 2.0 0.35"/>
       <geom name="base_box" type="box" pos="-0.11 0 0.055" size="0.17 0.15 0.085"/>
-      <geom name="caster" type="sphere" pos="-0.245 0 -0.0188" size="0.032" friction="0.02 0.005 0.0001"/>
+      <geom name="caster" type="sphere" pos="-0.245 0 -0.0188" size="0.032" friction="0.02 0.005 0.0001" priority="1"/>
       <geom name="mast" type="box" pos="-0.067 0.135 0.709" size="0.03 0.05 0.57"/>
       <geom name="head" type="box" pos="-0.03 0.10 1.31" size="0.06 0.09 0.05"/>
       <site name="head_site" pos="-0.03 0.10 1.31"/>

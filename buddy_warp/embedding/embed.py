@@ -10,13 +10,23 @@ goes on from the demonstration's full state (pose and root), a sampled one from 
 The loss per step is the MSE of the normalised next poses, plus ``world_weight`` times the MSE of
 the predicted world joint positions (m^2; the root state carries its gradient along the horizon, so
 root drift is trained against: the rollout score is dominated by it, while the root deltas are 3 of
-the 69 pose numbers), plus ``consistency`` (lambda) times the graph consistency: the variance over
-the batch's frames of the heads' one-hot (straight-through) outputs. The Gumbel noise of the
-selection is ``noise`` times a factor annealed linearly from 1 to 0 over the first ``noise_end`` of
-the iterations, so the last ones train on the argmax selections that the EIG and the rollouts use.
-The edge features are standardised per component on the clip's demonstration graph. The graph
-features carry no gradient (they come from a Warp kernel); gradients reach the selection through
-the straight-through attention.
+the 69 pose numbers), plus ``consistency`` (lambda) times the graph consistency
+(``graph_consistency``: the expected variance over the batch's frames of each head's one-hot pick,
+1 - sum_e pbar_e^2). lambda = 0.001 against a reconstruction term that is a mean over the 69 pose
+numbers (the paper's lambda on a sum would be ~0.07); with 0.01 or 0.1 every head kept one edge
+for the whole clip, with 0 the picks changed from frame to frame (handshake, --quick, measured).
+
+The selection's schedule (``set_selection_schedule``): the Gumbel-softmax temperature falls
+exponentially from ``tau`` to ``tau_end``; before ``hard_from`` of the iterations the heads feed
+the graph encoder the relaxed (soft) Gumbel-softmax sample, so every edge of non-zero weight gets
+the exact gradient of the relaxed loss, after it the one-hot pick with straight-through gradients;
+the Gumbel noise is ``noise`` times a factor annealed linearly from 1 to 0 over the first
+``noise_end`` of the iterations, so the last ones train on the argmax selections that the EIG and
+the rollouts use. The selector's parameters learn at ``selector_lr`` (the others at ``lr``): its
+scores must move by several units to separate 484 edges, and Adam moves a parameter by about its
+learning rate per step. The edge features are standardised per component on the clip's
+demonstration graph. The graph features carry no gradient (they come from a Warp kernel);
+gradients reach the selection through the attention weights.
 
 The EIG's edges at frame t are character 1's selection on the demonstration (eval mode: argmax,
 no noise), written as (vertex of character 1, vertex of character 2); edge 0 is the root edge.
@@ -53,9 +63,12 @@ class EmbedConfig:
     hidden: int = 128
     key_dim: int = 32
     lr: float = 1e-3
+    selector_lr: float = 1e-2
     tau: float = 1.0
+    tau_end: float = 0.1
+    hard_from: float = 0.5
     normalise_graph: bool = True
-    consistency: float = 0.1
+    consistency: float = 0.001
     world_weight: float = 100.0
     teacher_fraction: float = 0.2
     ramp_fraction: float = 0.3
@@ -66,7 +79,8 @@ class EmbedConfig:
     @classmethod
     def quick(cls) -> "EmbedConfig":
         # no world-position term: with it the small quick models diverged in more rollouts (4 of 18
-        # models against 1 of 18, handshake, 3 seeds)
+        # models against 1 of 18, handshake, 3 seeds; measured before the predictions were clamped
+        # to the clip's pose range)
         return cls(iterations=300, hidden=64, key_dim=16, world_weight=0.0)
 
     # The scheduled-sampling schedule reads these names (shared with MVAEConfig).
@@ -114,6 +128,28 @@ def predict_both(
     return pred.reshape(B, 2, -1), selection
 
 
+def graph_consistency(selection: Selection, batch: int) -> torch.Tensor:
+    """The variance over the batch's frames of each learned head's one-hot pick, in expectation over
+    the Gumbel-softmax: a head that picks edge e with probability p_e(t) at frame t has the pick
+    variance sum_e Var_t = 1 - sum_e pbar_e^2, pbar the mean of p over the frames; averaged over the
+    heads and the two characters. It is 0 when a head always picks the same edge and largest (1 -
+    1/484) for a flat attention. (The variance of the softmax vectors themselves, or of the
+    straight-through one-hots, is smallest for a flat attention, and its gradient drove every
+    score to the same value: measured, the top probability stayed at ~0.002 of 484 edges.)"""
+    soft = selection.soft[:, 1:].reshape(batch, 2, -1, selection.soft.shape[-1])
+    return (1.0 - (soft.mean(0) ** 2).sum(-1)).mean()
+
+
+def set_selection_schedule(selector, it: int, config: EmbedConfig) -> None:
+    """The selection's schedule at iteration ``it``: temperature annealed exponentially from ``tau``
+    to ``tau_end``, relaxed (soft Gumbel-softmax) forward before ``hard_from`` of the iterations and
+    straight-through one-hot after, Gumbel noise annealed linearly to 0 at ``noise_end``."""
+    progress = it / max(config.iterations - 1, 1)
+    selector.tau = config.tau * (config.tau_end / config.tau) ** progress
+    selector.hard = progress >= config.hard_from
+    selector.noise_scale = config.noise * max(0.0, 1.0 - it / max(config.noise_end * config.iterations, 1.0))
+
+
 def train_embedding(
     clip: InteractionClip, variant: GraphVariant, mvae: MVAE, config: EmbedConfig, device: str = "cpu",
     progress: bool = True,
@@ -129,8 +165,13 @@ def train_embedding(
     ).to(device)
     if config.normalise_graph:
         predictor.fit_graph_normaliser(character_frame_graph(data.positions, data.root_xy, data.yaw))
+    predictor.fit_pose_range(data.poses)
     params = [p for p in predictor.parameters() if p.requires_grad]
-    optimiser = torch.optim.Adam(params, lr=config.lr)
+    chosen = {id(p) for p in predictor.selector.parameters()} if predictor.selector is not None else set()
+    optimiser = torch.optim.Adam([
+        {"params": [p for p in params if id(p) not in chosen], "lr": config.lr},
+        {"params": [p for p in params if id(p) in chosen], "lr": config.selector_lr},
+    ])
     history: list[dict] = []
     predictor.train()
     bar = tqdm(range(config.iterations), desc=variant.name, disable=not progress, dynamic_ncols=True)
@@ -141,7 +182,7 @@ def train_embedding(
         root_xy, yaw = data.root_xy[starts], data.yaw[starts]
         p_sample = sampling_probability(it, config)
         if predictor.selector is not None:
-            predictor.selector.noise_scale = config.noise * max(0.0, 1.0 - it / max(config.noise_end * config.iterations, 1.0))
+            set_selection_schedule(predictor.selector, it, config)
         recon = pose.new_zeros(())
         world = pose.new_zeros(())
         variance = pose.new_zeros(())
@@ -155,12 +196,7 @@ def train_embedding(
             pred_positions, pred_root, pred_yaw = integrate(mvae.denormalise(pred), root_xy, yaw)
             world = world + ((pred_positions - data.positions[frame]) ** 2).mean()
             if selection is not None and selection.hard.shape[1] > 1:
-                # graph consistency: variance over the batch's frames of the heads' one-hot outputs
-                # (straight-through), summed over the edges: 1 - sum_e p_e^2 for a head that picks edge
-                # e in a fraction p_e of the frames, 0 when it keeps one edge. (On the softmax instead,
-                # a flat, uninformative attention would minimise it while the argmax switches freely.)
-                hard = selection.hard[:, 1:].reshape(config.batch, 2, -1, selection.hard.shape[-1])
-                variance = variance + hard.var(dim=0, unbiased=False).sum(-1).mean()
+                variance = variance + graph_consistency(selection, config.batch)
             # scheduled sampling per sample: go on from the prediction, or from the demonstration's state
             use_pred = torch.rand(config.batch, 1, device=device) < p_sample
             pose = torch.where(use_pred[..., None], pred, target)

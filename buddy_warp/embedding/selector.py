@@ -1,14 +1,16 @@
 """Edge selection by hard cross-attention, the graph encoder, and the interaction pose predictor.
 
 Per character k and frame t the query is the encoded current pose of k; the keys are the 484
-edges of the full interaction graph, each encoded on its own (an MLP of its 6-D feature plus a
-learned embedding of its index, so that edges with similar geometry stay distinguishable); the
-values are the 6-D edge features (standardised per component with one affine map for all edges,
-fitted on the clip's demonstration graph: ``InteractionPredictor.fit_graph_normaliser``; keys and
-values both see them). Each attention head picks exactly one edge with a hard
-Gumbel-softmax (one-hot forward, soft gradients backward: straight-through); head 0 is fixed to
-the root edge, pelvis to pelvis. The picked features go through a graph encoder to a latent z,
-and the pretrained MVAE decoder turns (pose_t, z) into pose_t+1.
+edges of the full interaction graph, each encoded on its own (an MLP of its 6-D feature and its
+length plus a learned embedding of its index, so that edges with similar geometry stay
+distinguishable); the values are the 6-D edge features (standardised per component with one affine
+map for all edges, fitted on the clip's demonstration graph: ``InteractionPredictor.fit_graph_normaliser``;
+keys and values both see them). The scores carry a learned scale and a learned per-head edge bias
+(``EdgeSelector``). Each attention head picks exactly one edge, distinct from the edges of the heads
+before it, with a hard Gumbel-softmax (one-hot forward, soft gradients backward: straight-through;
+early in training a relaxed soft sample, see ``embed.set_selection_schedule``); head 0 is fixed to
+the root edge, pelvis to pelvis. The picked features go through a graph encoder to a latent z, and
+the pretrained MVAE decoder turns (pose_t, z) into pose_t+1, clamped to the clip's pose range.
 
 Frame of the edge features: the graph is expressed for character k. Both characters' joints are
 moved into k's heading frame (origin at k's pelvis ground point, +X along k's heading, Z up), and
@@ -92,8 +94,9 @@ ABLATION_VARIANTS: tuple[GraphVariant, ...] = (
 
 @dataclass
 class Selection:
-    """What the attention picked. index [N, heads] edge numbers; soft [N, heads, 484] the (Gumbel-)softmax;
-    hard [N, heads, 484] the one-hot outputs with straight-through gradients (what the heads feed on)."""
+    """What the attention picked. index [N, heads] edge numbers; soft [N, heads, 484] the (Gumbel-)softmax
+    of each head; hard [N, heads, 484] the one-hot picks with straight-through gradients (what the
+    heads feed on, except in the relaxed phase of training, where they feed on the soft sample)."""
 
     index: torch.Tensor
     soft: torch.Tensor
@@ -101,7 +104,22 @@ class Selection:
 
 
 class EdgeSelector(nn.Module):
-    """Hard multi-head cross-attention over the 484 edges; head 0 is the root edge."""
+    """Hard multi-head cross-attention over the 484 edges; head 0 is the root edge.
+
+    Scores: ``exp(log_scale) * q_h . key_e / sqrt(key_dim) + prior[h, e]``. The query q_h is an MLP of
+    the (normalised) pose; the key of edge e an MLP of its own standardised 6-D feature and its
+    standardised length, plus a learned embedding of its index (each edge encoded on its own). The
+    score scale ``log_scale`` and the per-head edge bias ``prior`` are learned: with the plain
+    ``1/sqrt(key_dim)`` scale and Adam steps of ~lr per iteration the scores stayed within ~0.1 of each
+    other over the whole training (a near uniform attention over 484 edges), so nothing was selected.
+
+    Head h > 0 picks one edge among those not already taken by head 0..h-1 of the same sample
+    (sequential sampling without replacement: k heads give k distinct edges). Training mode adds
+    Gumbel noise (times ``noise_scale``) and divides by the temperature ``tau``; with ``hard`` the
+    forward is the one-hot argmax and the backward the Gumbel-softmax's (straight-through); without
+    it the forward is the relaxed Gumbel-softmax sample (the trainer starts relaxed, anneals ``tau``
+    and ends hard, on noise-free argmax selections). Eval mode takes the argmax.
+    """
 
     def __init__(self, heads: int, hidden: int, key_dim: int, tau: float = 1.0):
         super().__init__()
@@ -110,33 +128,32 @@ class EdgeSelector(nn.Module):
         self.heads = heads
         self.key_dim = key_dim
         self.tau = tau
-        # scale of the Gumbel noise in training mode; the trainer anneals it to 0 so that training
-        # ends on the noise-free (argmax) selections the graph is read with
         self.noise_scale = 1.0
+        self.hard = True
         learned = heads - 1
         self.query = mlp([POSE_DIM, hidden, max(learned, 1) * key_dim])
-        self.key = mlp([EDGE_DIM, key_dim, key_dim])
+        self.key = mlp([EDGE_DIM + 1, key_dim, key_dim])
         self.edge_embedding = nn.Parameter(torch.randn(NUM_EDGES, key_dim) * 0.1)
+        self.log_scale = nn.Parameter(torch.zeros(()))
+        self.prior = nn.Parameter(torch.zeros(max(learned, 1), NUM_EDGES))
 
     def logits(self, pose: torch.Tensor, graph: torch.Tensor) -> torch.Tensor:
-        """pose [N, 69] (normalised), graph [N, 484, 6] (normalised) -> attention logits [N, heads - 1, 484].
+        """pose [N, 69] (normalised), graph [N, 484, 7] (standardised features and length) -> attention
+        logits [N, heads - 1, 484] (the root edge not masked here).
 
         q . key(f_e) with key = W2 elu(W1 f_e + b1) + b2 + embedding_e, computed as (q W2) . elu(...) +
         q . (b2 + embedding_e): the same numbers without the [N, 484, key_dim]^2 product.
         """
-        q = self.query(pose).reshape(pose.shape[0], -1, self.key_dim)[:, : self.heads - 1]
+        learned = self.heads - 1
+        q = self.query(pose).reshape(pose.shape[0], -1, self.key_dim)[:, :learned]
         first, last = self.key[0], self.key[-1]
         hidden = nn.functional.elu(first(graph))  # [N, 484, key_dim]
         q_last = q @ last.weight  # [N, heads - 1, key_dim]
-        logits = torch.einsum("nhd,ned->nhe", q_last, hidden) + (q @ (last.bias[:, None] + self.edge_embedding.T))
-        return logits / math.sqrt(self.key_dim)
+        dot = torch.einsum("nhd,ned->nhe", q_last, hidden) + (q @ (last.bias[:, None] + self.edge_embedding.T))
+        return dot * (self.log_scale.exp() / math.sqrt(self.key_dim)) + self.prior[:learned]
 
     def forward(self, pose: torch.Tensor, graph: torch.Tensor) -> tuple[torch.Tensor, Selection]:
-        """-> (one-hot attention [N, heads, 484] with straight-through gradients, Selection).
-
-        In training mode each learned head samples with Gumbel noise (times ``noise_scale``); in eval
-        mode it takes the argmax.
-        """
+        """pose [N, 69], graph [N, 484, 7] -> (attention [N, heads, 484], Selection); see the class doc."""
         N = pose.shape[0]
         root = torch.zeros(N, 1, NUM_EDGES, dtype=graph.dtype, device=graph.device)
         root[:, 0, ROOT_EDGE] = 1.0
@@ -146,27 +163,40 @@ class EdgeSelector(nn.Module):
         if self.training and self.noise_scale > 0.0:
             uniform = torch.rand_like(logits).clamp(1e-9, 1.0 - 1e-9)
             logits = logits - self.noise_scale * torch.log(-torch.log(uniform))
-        soft = torch.softmax(logits / self.tau, dim=-1)
-        index = soft.argmax(-1)
-        hard = torch.nn.functional.one_hot(index, NUM_EDGES).to(soft.dtype)
-        # straight-through: exactly one-hot forward ((soft - soft) is exactly 0), soft gradients backward
-        attention = hard + (soft - soft.detach())
-        index = torch.cat([torch.full((N, 1), ROOT_EDGE, dtype=index.dtype, device=index.device), index], 1)
-        attention = torch.cat([root, attention], 1)
-        return attention, Selection(index, torch.cat([root, soft], 1), attention)
+        relaxed = self.training and not self.hard
+        taken = root[:, 0] > 0
+        attention, onehots, softs = [root], [root], [root]
+        indices = [torch.full((N,), ROOT_EDGE, dtype=torch.long, device=graph.device)]
+        for h in range(self.heads - 1):
+            soft = torch.softmax(logits[:, h].masked_fill(taken, float("-inf")) / self.tau, dim=-1)
+            index = soft.argmax(-1)
+            hard = torch.nn.functional.one_hot(index, NUM_EDGES).to(soft.dtype)
+            # straight-through: exactly one-hot forward ((soft - soft) is exactly 0), soft gradients backward
+            onehot = hard + (soft - soft.detach())
+            attention.append((soft if relaxed else onehot)[:, None])
+            onehots.append(onehot[:, None])
+            softs.append(soft[:, None])
+            indices.append(index)
+            taken = taken | (hard > 0)
+        return torch.cat(attention, 1), Selection(torch.stack(indices, 1), torch.cat(softs, 1), torch.cat(onehots, 1))
 
 
 class InteractionPredictor(nn.Module):
     """pose_t and the character-frame full graph -> pose_t+1 of one character (shared by both).
 
     The graph encoder maps (pose_t, selected edge features) to the decoder's latent; the
-    pretrained decoder is frozen.
+    pretrained decoder is frozen. The predicted (normalised) pose is clamped to the range of the
+    clip's poses widened by ``pose_margin`` times that range on either side (``fit_pose_range``;
+    unbounded until fitted): a rollout whose inputs leave everything the model was trained on
+    otherwise grows without bound (world errors of 1e4 m^2 were measured), while the clamp keeps
+    every pose a body could have.
     """
 
     def __init__(self, variant: GraphVariant, decoder: nn.Module, latent: int, hidden: int, key_dim: int,
-                 seed: int = 0, tau: float = 1.0):
+                 seed: int = 0, tau: float = 1.0, pose_margin: float = 0.25):
         super().__init__()
         self.variant = variant
+        self.pose_margin = pose_margin
         self.selector = EdgeSelector(variant.edges, hidden, key_dim, tau) if variant.mode == "learned" else None
         if variant.mode == "random":
             rng = np.random.default_rng(seed)
@@ -176,9 +206,14 @@ class InteractionPredictor(nn.Module):
             fixed = torch.zeros(0, dtype=torch.long)
         self.register_buffer("fixed_edges", fixed)
         # per-component scale of the edge features (relative position, midpoint) fitted on the clip's
-        # demonstration graph (``fit_graph_normaliser``): keys and values see features of unit scale
+        # demonstration graph (``fit_graph_normaliser``): keys and values see features of unit scale;
+        # the keys also see the edge's length (standardised the same way)
         self.register_buffer("graph_mean", torch.zeros(EDGE_DIM))
         self.register_buffer("graph_std", torch.ones(EDGE_DIM))
+        self.register_buffer("length_mean", torch.zeros(()))
+        self.register_buffer("length_std", torch.ones(()))
+        self.register_buffer("pose_low", torch.full((POSE_DIM,), -math.inf))
+        self.register_buffer("pose_high", torch.full((POSE_DIM,), math.inf))
         self.graph_encoder = mlp([POSE_DIM + variant.feature_count * EDGE_DIM, hidden, hidden, latent])
         self.decoder = decoder
         for p in self.decoder.parameters():
@@ -186,15 +221,28 @@ class InteractionPredictor(nn.Module):
 
     def fit_graph_normaliser(self, graph: torch.Tensor) -> None:
         """graph [..., 484, 6] raw features: the mean and standard deviation of each of the 6 components
-        over all edges and frames (one affine map for every edge, so edges stay comparable)."""
+        over all edges and frames (one affine map for every edge, so edges stay comparable), and of
+        the edge length."""
         flat = graph.reshape(-1, EDGE_DIM)
         self.graph_mean.copy_(flat.mean(0))
         self.graph_std.copy_(flat.std(0).clamp_min(1e-4))
+        length = flat[:, :3].norm(dim=-1)
+        self.length_mean.copy_(length.mean())
+        self.length_std.copy_(length.std().clamp_min(1e-4))
+
+    def fit_pose_range(self, poses: torch.Tensor) -> None:
+        """poses [..., 69] normalised: the clamp range of the predictions (see the class doc)."""
+        flat = poses.reshape(-1, POSE_DIM)
+        low, high = flat.min(0).values, flat.max(0).values
+        pad = self.pose_margin * (high - low).clamp_min(1e-3)
+        self.pose_low.copy_(low - pad)
+        self.pose_high.copy_(high + pad)
 
     def forward(self, pose: torch.Tensor, graph: torch.Tensor) -> tuple[torch.Tensor, Selection | None]:
         """pose [N, 69] normalised, graph [N, 484, 6] raw -> (next pose [N, 69] normalised, selection)."""
         selection = None
         mode = self.variant.mode
+        raw = graph
         graph = (graph - self.graph_mean) / self.graph_std
         if mode == "none":
             features = graph.new_zeros(pose.shape[0], 0)
@@ -203,7 +251,9 @@ class InteractionPredictor(nn.Module):
         elif mode == "random":
             features = graph[:, self.fixed_edges].reshape(pose.shape[0], -1)
         else:
-            attention, selection = self.selector(pose, graph)
+            length = (raw[..., :3].norm(dim=-1, keepdim=True) - self.length_mean) / self.length_std
+            attention, selection = self.selector(pose, torch.cat([graph, length], -1))
             features = torch.einsum("nhe,nef->nhf", attention, graph).reshape(pose.shape[0], -1)
         z = self.graph_encoder(torch.cat([pose, features], -1))
-        return self.decoder(pose, z), selection
+        pred = self.decoder(pose, z)
+        return torch.maximum(torch.minimum(pred, self.pose_high), self.pose_low), selection
