@@ -36,9 +36,9 @@ class PPOConfig:
     value_coef: float = 1.0
     entropy_coef: float = 0.0
     learning_rate: float = 3e-4
-    # 0.02: with 0.01 the per-minibatch schedule held the learning rate at 4e-5..2e-4 and the CPU budget
-    # of ~60 iterations moved the policy too little (circling, two Stretch robots, 8 min: r_ic 0.0883
-    # at 0.02 against 0.0859 at 0.01 with 4 minibatches, learning rate ~1e-3 against ~1e-4)
+    # 0.02: with 0.01 the per-minibatch schedule held the learning rate at 4e-5..2e-4, too little motion
+    # for a CPU budget of ~60 iterations; at 0.02 it stays near 1e-3 (circling, two Stretch robots,
+    # 8 min: r_ic 0.0883 at 0.02 with 2 minibatches, 0.0859 at 0.01 with 4; both one run each)
     desired_kl: float = 0.02
     min_learning_rate: float = 1e-5
     max_learning_rate: float = 1e-2
