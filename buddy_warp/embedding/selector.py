@@ -256,4 +256,4 @@ class InteractionPredictor(nn.Module):
             features = torch.einsum("nhe,nef->nhf", attention, graph).reshape(pose.shape[0], -1)
         z = self.graph_encoder(torch.cat([pose, features], -1))
         pred = self.decoder(pose, z)
-        return torch.maximum(torch.minimum(pred, self.pose_high), self.pose_low), selection
+        return pred.clamp(self.pose_low, self.pose_high), selection
