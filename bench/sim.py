@@ -53,11 +53,15 @@ _MJ_ENUMS = {
 _MJ_OPTIONS = ("solver", "cone", "integrator", "jacobian", "iterations", "ls_iterations", "tolerance", "ls_tolerance", "impratio")
 
 
-def _newton_batch(agents: tuple[str, str], worlds: int, device: str = "cpu", options: dict | None = None):
-    """(model, solver, state_0, state_1, control, world) of ``worlds`` worlds at the neutral pose."""
+def _newton_batch(agents: tuple[str, str], worlds: int, device: str = "cpu", options: dict | None = None, fastpath: bool = True):
+    """(model, solver, state_0, state_1, control, world) of ``worlds`` worlds at the neutral pose;
+    ``fastpath``: with ``buddy_warp.cpu_fastpath`` (CPU only), else mujoco_warp's own kernels."""
     import newton
 
+    from buddy_warp import cpu_fastpath
     from buddy_warp.world import build_pair_world
+
+    cpu_fastpath.use(fastpath)
 
     embodiments = (get_embodiment(agents[0]), get_embodiment(agents[1]))
     world = build_pair_world(embodiments, worlds, device)
@@ -105,11 +109,11 @@ class PairStepper:
         wp.synchronize()
 
 
-def newton_rate(agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None) -> dict:
+def newton_rate(agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None, fastpath: bool = True) -> dict:
     """World-steps/s of the bare Newton batch, and the hinge tracking error after ``steps`` (even)."""
     import warp as wp
 
-    _, solver, s0, s1, control, world = _newton_batch(agents, worlds, device, options)
+    _, solver, s0, s1, control, world = _newton_batch(agents, worlds, device, options, fastpath)
     stepper = PairStepper(solver, s0, s1, control, device)
     stepper.run(4)  # warm-up (and, on CPU, the first launches of every kernel)
     start = time.perf_counter()
@@ -149,13 +153,13 @@ def _stand_graph():
     return EmbeddedGraph.from_edges(clip, np.broadcast_to(edges, (frames, 4, 2)).copy())
 
 
-def env_rate(agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None) -> dict:
+def env_rate(agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None, fastpath: bool = True) -> dict:
     """Sim world-steps/s of ``InteractionEnv.step`` (physics, reward, observations, resets)."""
     import warp as wp
 
     from buddy_warp.env import InteractionEnv
 
-    env = InteractionEnv(agents, _stand_graph(), worlds, device, seed=0, episode_seconds=5.0, solver_options=options)
+    env = InteractionEnv(agents, _stand_graph(), worlds, device, seed=0, episode_seconds=5.0, solver_options=options, cpu_fastpath=fastpath)
     env.reset()
     zero = [torch.zeros(worlds, n, device=device) for n in env.action_dims]
     for _ in range(2):
@@ -179,16 +183,17 @@ def _step_batch(batch: list, steps: int) -> None:
     batch[1], batch[2] = s0, s1
 
 
-def threads_rate(agents: tuple[str, str], worlds: int, steps: int, options: dict | None = None, parts: int = 2) -> dict:
+def threads_rate(agents: tuple[str, str], worlds: int, steps: int, options: dict | None = None, parts: int = 2, fastpath: bool = True) -> dict:
     """World-steps/s of ``parts`` batches of ``worlds / parts`` worlds stepped by ``parts`` Python
     threads at once. Warp calls a CPU kernel through ctypes, which releases the GIL while the kernel
     runs, so the threads could overlap except for the Python side of each launch. The batches are
-    built and warmed up (compiled) one after the other first. Measured: mujoco_warp's tiled Cholesky
-    kernel segfaults when two threads run it at once (Warp's CPU tile storage is not per thread),
-    so ``measure`` runs this in a child process and records the crash."""
+    built and warmed up (compiled) one after the other first. Measured: mujoco_warp's own tiled
+    Cholesky kernel segfaults when two threads run it at once (Warp's CPU tile storage is not per
+    thread); with ``buddy_warp.cpu_fastpath`` there is no tile kernel left. ``measure`` runs this in a
+    child process and records a crash."""
     batches = []
     for _ in range(parts):
-        _, solver, s0, s1, control, _ = _newton_batch(agents, worlds // parts, "cpu", options)
+        _, solver, s0, s1, control, _ = _newton_batch(agents, worlds // parts, "cpu", options, fastpath)
         batch = [solver, s0, s1, control]
         _step_batch(batch, 3)
         batches.append(batch)
@@ -230,7 +235,7 @@ def in_child_process(fn_name: str, *args) -> dict:
 _PROCESS_TIMEOUT_S = 900.0  # build + compile + warm-up + the timed steps of one process, at most
 
 
-def _process_worker(index: int, agents, worlds: int, steps: int, options: dict, barrier, queue) -> None:
+def _process_worker(index: int, agents, worlds: int, steps: int, options: dict, barrier, queue, fastpath: bool = True) -> None:
     """One process of ``processes_rate``: build and warm up its own batch, wait for the others, time
     ``steps`` steps, send (index, worlds, start, end) or (index, "error", message)."""
     try:
@@ -238,7 +243,7 @@ def _process_worker(index: int, agents, worlds: int, steps: int, options: dict, 
         import warp as wp
 
         wp.config.quiet = True
-        _, solver, s0, s1, control, _ = _newton_batch(agents, worlds, "cpu", options)
+        _, solver, s0, s1, control, _ = _newton_batch(agents, worlds, "cpu", options, fastpath)
         stepper = PairStepper(solver, s0, s1, control, "cpu")
         stepper.run(4)
         barrier.wait(timeout=_PROCESS_TIMEOUT_S)
@@ -250,7 +255,7 @@ def _process_worker(index: int, agents, worlds: int, steps: int, options: dict, 
         queue.put((index, "error", f"{type(e).__name__}: {e}"))
 
 
-def processes_rate(agents: tuple[str, str], worlds: int, steps: int, options: dict | None = None, parts: int = 2) -> dict:
+def processes_rate(agents: tuple[str, str], worlds: int, steps: int, options: dict | None = None, parts: int = 2, fastpath: bool = True) -> dict:
     """World-steps/s of ``parts`` processes, each stepping its own share of the ``worlds`` (the shares
     differ by at most one world) from a common start (a barrier after every process has built,
     compiled and warmed up its batch). Combined rate: all world-steps over the span from the first
@@ -260,7 +265,7 @@ def processes_rate(agents: tuple[str, str], worlds: int, steps: int, options: di
     barrier, queue = ctx.Barrier(parts), ctx.Queue()
     shares = [worlds // parts + (1 if i < worlds % parts else 0) for i in range(parts)]
     procs = [
-        ctx.Process(target=_process_worker, args=(i, agents, n, steps, dict(options or {}), barrier, queue))
+        ctx.Process(target=_process_worker, args=(i, agents, n, steps, dict(options or {}), barrier, queue, fastpath))
         for i, n in enumerate(shares)
     ]
     for p in procs:
@@ -373,12 +378,12 @@ def _newton_coords_from_qpos(qpos: np.ndarray, embodiments: tuple[Embodiment, Em
 # ----------------------------------------------------------------------------- profile
 
 
-def kernel_profile(agents: tuple[str, str], worlds: int, steps: int = 10, top: int = 12, options: dict | None = None) -> dict:
+def kernel_profile(agents: tuple[str, str], worlds: int, steps: int = 10, top: int = 12, options: dict | None = None, fastpath: bool = True) -> dict:
     """Where one Newton step's time goes: wall time and launches per step of each kernel (Warp CPU
     launches run synchronously, so timing the launch call times the kernel plus its launch cost)."""
     import warp as wp
 
-    _, solver, s0, s1, control, _ = _newton_batch(agents, worlds, "cpu", options)
+    _, solver, s0, s1, control, _ = _newton_batch(agents, worlds, "cpu", options, fastpath)
     for _ in range(3):
         solver.step(s0, s1, control, None, SIM_DT)
         s0, s1 = s1, s0
@@ -431,13 +436,15 @@ def measure(
     device: str = "cpu",
     options: dict | None = None,
     processes: int = 2,
+    fastpath: bool = True,
 ) -> dict:
     """One row: Newton (on ``device``) and C MuJoCo (CPU) on ``worlds`` worlds for ``seconds`` of
-    simulated time, both with the solver ``options`` (on top of ``pair_solver_options``)."""
+    simulated time, both with the solver ``options`` (on top of ``pair_solver_options``); Newton
+    with ``buddy_warp.cpu_fastpath`` unless ``fastpath`` is False."""
     options = dict(options or {})
     steps = 2 * max(1, int(round(seconds / SIM_DT / 2)))  # whole pairs of steps (PairStepper)
     embodiments = (get_embodiment(agents[0]), get_embodiment(agents[1]))
-    newton_result = newton_rate(agents, worlds, steps, device, options)
+    newton_result = newton_rate(agents, worlds, steps, device, options, fastpath)
     c1 = mujoco_c_rate(agents, worlds, steps, threads=1, options=options)
     cores = os.cpu_count() or 1
     cn = mujoco_c_rate(agents, worlds, steps, threads=cores, options=options) if cores > 1 else c1
@@ -451,6 +458,7 @@ def measure(
         "device": device,
         "cuda_graph": newton_result["cuda_graph"],
         "cuda_graph_error": newton_result["cuda_graph_error"],
+        "cpu_fastpath": bool(fastpath and on_cpu),
         "solver_options": solver_options,
         "options_newton_only": sorted(k for k in solver_options if k not in _MJ_OPTIONS),
         "load_average_1min": os.getloadavg()[0],
@@ -475,14 +483,14 @@ def measure(
             ]
         )
         row["hinge_difference_to_mujoco_c_max_rad"] = float(np.abs(c_coords[hinge] - n_coords[hinge]).max())
-        row["env_step"] = env_rate(agents, worlds, steps, device, options)
+        row["env_step"] = env_rate(agents, worlds, steps, device, options, fastpath)
         if on_cpu and cores > 1 and worlds >= 2:
-            row["two_threads"] = in_child_process("threads_rate", agents, worlds, steps, options)
+            row["two_threads"] = in_child_process("threads_rate", agents, worlds, steps, options, 2, fastpath)
         if on_cpu and processes > 1 and worlds >= processes:
-            row["processes"] = processes_rate(agents, worlds, steps, options, parts=processes)
+            row["processes"] = processes_rate(agents, worlds, steps, options, parts=processes, fastpath=fastpath)
             row["ratio_processes_to_mujoco_c"] = row["processes"].get("world_steps_per_s", 0.0) / best_c
         if on_cpu:
-            row["profile"] = kernel_profile(agents, worlds, options=options)
+            row["profile"] = kernel_profile(agents, worlds, options=options, fastpath=fastpath)
     return row
 
 
@@ -554,6 +562,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="where Newton runs (C MuJoCo: CPU)")
     parser.add_argument("--solver-options", default="{}", help="JSON of SolverMuJoCo options, applied to C MuJoCo too")
     parser.add_argument("--processes", type=int, default=2, help="Newton processes of the split-batch measurement (CPU; 0: skip)")
+    parser.add_argument(
+        "--stock", action="store_true", help="Newton with mujoco_warp's own kernels only (no buddy_warp.cpu_fastpath), for comparison"
+    )
     parser.add_argument("--json", default=None, help="write the results here (atomically)")
     args = parser.parse_args(argv)
     if args.worlds < 1 or args.seconds <= 0:
@@ -576,7 +587,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         jobs = [(parse_agents(args.agents or "humanoid,humanoid"), args.worlds, True)]
     rows = [
-        measure(agents, n, args.seconds, full, args.device, options, args.processes)
+        measure(agents, n, args.seconds, full, args.device, options, args.processes, not args.stock)
         for agents, n, full in tqdm(jobs, desc="bench.sim", file=sys.stderr)
     ]
     print_table(rows)

@@ -45,6 +45,7 @@ import numpy as np
 import torch
 import warp as wp
 
+from buddy_warp import cpu_fastpath as cpu_fastpath_module
 from buddy_warp.correspondence import correspond
 from buddy_warp.eig import EmbeddedGraph
 from buddy_warp.embodiments import ROOT_COORDS, Embodiment, get_embodiment
@@ -155,7 +156,11 @@ class InteractionEnv:
         regulariser_weights: RegulariserWeights = RegulariserWeights(),
         reset_noise: ResetNoise = ResetNoise(),
         solver_options: dict | None = None,
+        cpu_fastpath: bool = True,
     ) -> None:
+        """``solver_options`` override ``pair_solver_options``; ``cpu_fastpath`` (on a CPU device) steps
+        SolverMuJoCo with ``buddy_warp.cpu_fastpath``'s sparse factorizations (the same results,
+        about a quarter faster for two humanoids); it is process-wide while installed."""
         if eig is None:
             raise BuddyError("InteractionEnv needs an embedded interaction graph (eig=EmbeddedGraph)")
         if len(agents) != 2:
@@ -183,6 +188,7 @@ class InteractionEnv:
         self.control = self.model.control()
         newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state_0)
         options = pair_solver_options(self.embodiments, solver_options)
+        self.cpu_fastpath = cpu_fastpath_module.use(cpu_fastpath) and not wp.get_device(self.device).is_cuda
         self.solver = newton.solvers.SolverMuJoCo(self.model, **options)
 
         W, dev = self.num_worlds, self.device
