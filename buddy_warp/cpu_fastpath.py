@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import inspect
+import weakref
 
 import numpy as np
 import warp as wp
@@ -265,14 +266,17 @@ class _Cache:
                 self.trees[key] = (m.dof_parentid, tuple(wp.array(a, dtype=int, device=m.dof_parentid.device) for a in arrays))
         return self.trees[key][1]
 
-    def batch(self, nworld: int, nv: int, device):
-        key = (nworld, nv, str(device))
+    def batch(self, d, nv: int, device):
+        """Scratch of one mujoco_warp Data (so that batches stepped in parallel threads never share
+        it), freed with it."""
+        key = id(d)
         if key not in self.scratch:
             self.scratch[key] = (
-                wp.empty((nworld, nv), dtype=int, device=device),
-                wp.zeros(nworld, dtype=int, device=device),
-                wp.zeros(nworld, dtype=int, device=device),
+                wp.empty((d.nworld, nv), dtype=int, device=device),
+                wp.zeros(d.nworld, dtype=int, device=device),
+                wp.zeros(d.nworld, dtype=int, device=device),
             )
+            weakref.finalize(d, self.scratch.pop, key, None)
         return self.scratch[key]
 
     def update_list(self, m):
@@ -299,7 +303,7 @@ def _cholesky_factorize_solve(m, d, ctx, skip_unchanged: bool = False, skip_nofl
     tree = None if stock else _cache.tree(m)
     if tree is None:
         return _stock["solver._cholesky_factorize_solve"](m, d, ctx, skip_unchanged, skip_noflip)
-    nz, tree_factored, unused = _cache.batch(d.nworld, m.nv, ctx.h.device)
+    nz, tree_factored, unused = _cache.batch(d, m.nv, ctx.h.device)
     adr, num, anc, end = tree
     noflip = skip_unchanged and skip_noflip
     wp.launch(

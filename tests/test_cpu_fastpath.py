@@ -247,3 +247,37 @@ def test_install_refuses_a_mujoco_warp_it_was_not_written_for(monkeypatch):
     with cpu_fastpath.stock():
         assert solver._cholesky_factorize_solve is not cpu_fastpath._cholesky_factorize_solve
     assert cpu_fastpath.installed()
+
+
+def test_two_batches_stepped_in_two_threads_match_stepping_them_one_after_the_other(humanoid_pair):
+    import threading
+
+    from bench.sim import _newton_batch
+
+    def make(sign: float):
+        _, solver, s0, s1, control, _ = _newton_batch(("humanoid", "humanoid"), 2, fastpath=True)
+        target = control.joint_target_q.numpy()
+        target += sign * 0.05 * (2 * (np.arange(target.size) % 2) - 1)
+        control.joint_target_q.assign(target)
+        return [solver, s0, s1, control]
+
+    def run(batch, steps: int = 24) -> np.ndarray:
+        solver, s0, s1, control = batch
+        for _ in range(steps):
+            solver.step(s0, s1, control, None, 1.0 / 120.0)
+            s0, s1 = s1, s0
+        return s0.joint_q.numpy().copy()
+
+    sequential = [run(make(sign)) for sign in (1.0, -1.0)]
+    batches = [make(sign) for sign in (1.0, -1.0)]
+    run(batches[0], 2), run(batches[1], 2)  # compiled and warm before the threads start
+    batches = [make(sign) for sign in (1.0, -1.0)]
+    results: list = [None, None]
+    threads = [threading.Thread(target=lambda i=i: results.__setitem__(i, run(batches[i]))) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not np.allclose(sequential[0], sequential[1])
+    for got, want in zip(results, sequential):
+        np.testing.assert_allclose(got, want, atol=1e-5)
