@@ -171,9 +171,13 @@ class Embodiment:
     action_scale: dict[str, float] = field(repr=False)
     mjcf_path: Path | None = None
     humanoid_scale: float | None = None
-    # contacts one agent may need at once (the solver's per-world buffer is sized by the pair's sum):
-    # about twice what it makes standing in Newton's SolverMuJoCo (margins included), measured
-    contact_capacity: int = 64
+    # What one agent may need at once in SolverMuJoCo's per-world buffers (a pair's buffers are the
+    # two agents' sums): contacts, and constraint rows (4 per pyramidal contact, plus joint limits).
+    # Measured with 64 worlds of random actions for 300 policy steps (the most in any world):
+    # humanoid pair 21 contacts / 85 rows, child + humanoid 23 / 92, go2ar pair 35 / 140, Stretch
+    # pair 10 / 41. The humanoid's leave room for a body lying on the floor (~40 contacts).
+    contact_capacity: int = 48
+    constraint_capacity: int = 200
 
     # -- the model -------------------------------------------------------------------------------
     def mjcf_text(self) -> str:
@@ -328,7 +332,14 @@ class Embodiment:
             art=builder.articulation_count,
         )
         register_geom_priority(builder)
-        builder.add_mjcf(self.mjcf_text(), xform=xform, enable_self_collisions=False, parse_visuals=False)
+        # No contact-detection band beyond the MJCF's margins (Newton's default adds 0.1 m): under
+        # SolverMuJoCo a contact is active only below its margin, so the band only adds inactive
+        # candidates (a standing humanoid pair: 68 a world instead of 24, the same constraints).
+        rigid_gap, builder.rigid_gap = builder.rigid_gap, 0.0
+        try:
+            builder.add_mjcf(self.mjcf_text(), xform=xform, enable_self_collisions=False, parse_visuals=False)
+        finally:
+            builder.rigid_gap = rigid_gap
         layout = AgentLayout(
             body_start=start["body"],
             body_count=builder.body_count - start["body"],
@@ -697,7 +708,8 @@ def _stretch() -> Embodiment:
         # Wheels: rad/s at full action (0.3 m/s of the real base); lift and slides: their full range.
         action_scale={"left_wheel": 6.0, "right_wheel": 6.0, "default": 1.1},
         mjcf_path=ASSET_DIR / "stretch.xml",
-        contact_capacity=48,  # 21 contacts standing
+        contact_capacity=16,
+        constraint_capacity=64,
     )
 
 
@@ -737,7 +749,8 @@ def _go2ar() -> Embodiment:
         nominal_mass=18.3,
         action_scale={"default": 0.8},
         mjcf_path=ASSET_DIR / "go2ar.xml",
-        contact_capacity=192,  # 94 contacts standing
+        contact_capacity=48,
+        constraint_capacity=160,
     )
 
 

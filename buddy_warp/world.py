@@ -23,28 +23,29 @@ from buddy_warp.errors import BuddyError
 #: episode places the agents itself.
 TEMPLATE_SPACING = 2.0
 
-#: SolverMuJoCo settings of a pair world (``InteractionEnv(solver_options=...)`` overrides them).
-#: Only the constraint buffers differ from MuJoCo's defaults. Two standing humanoids already give
-#: ~68 contact candidates and ~128 constraint rows per world (32 foot contacts x 4 pyramid rows),
-#: so ``nconmax`` 64 drops foot contacts (measured: tracking error 0.041 -> 0.058 rad); 128 contacts /
-#: 400 rows leave room for bodies on the floor and for the agents touching each other.
-#: The solver stays at MuJoCo's defaults (Newton solver, pyramidal cone, implicitfast, 100 iterations,
+#: SolverMuJoCo settings of a pair world beyond its buffer sizes (``pair_solver_options``); none:
+#: the solver stays at MuJoCo's defaults (Newton solver, pyramidal cone, implicitfast, 100 iterations,
 #: tolerance 1e-8), measured on the 2-core CPU with the humanoid pair at 64 worlds, interleaved with
 #: C MuJoCo under the same settings: the Newton solver converges in ~1 iteration a step, so capping
 #: ``iterations``/``ls_iterations`` or loosening ``tolerance`` saves nothing; CG takes 8-17 iterations
 #: and is slower; the elliptic cone is ~25% slower; ``euler`` goes NaN (the PD damping needs the
-#: implicit integration); a dense Jacobian is refused for nv > 60. What dominates is not an option:
-#: the dense Cholesky of the world's 138 x 138 constraint Hessian (twice a step) and one launch per
-#: dof of tree depth in the sparse inertia factorisation.
-DEFAULT_SOLVER_OPTIONS: dict = {"njmax": 400, "nconmax": 128}
+#: implicit integration); a dense Jacobian is refused for nv > 60. What dominated was not an option:
+#: the dense Cholesky of the world's constraint Hessian and the level-by-level inertia factorization,
+#: both replaced on the CPU by ``buddy_warp.cpu_fastpath``.
+DEFAULT_SOLVER_OPTIONS: dict = {}
 
 
 def pair_solver_options(embodiments, overrides: dict | None = None) -> dict:
-    """``DEFAULT_SOLVER_OPTIONS`` for a pair, with ``nconmax`` raised to the two agents' summed
-    ``contact_capacity`` where that is larger (a Go2Ar pair makes ~188 contacts a world standing), then
-    ``overrides``."""
-    options = dict(DEFAULT_SOLVER_OPTIONS)
-    options["nconmax"] = max(options["nconmax"], sum(e.contact_capacity for e in embodiments))
+    """SolverMuJoCo arguments of a pair world: per-world buffers of the two agents' summed
+    ``contact_capacity`` (``nconmax``; mujoco_warp pools it over all worlds) and
+    ``constraint_capacity`` (``njmax``), then ``DEFAULT_SOLVER_OPTIONS``, then ``overrides``.
+    Oversized buffers cost time on the CPU (a Stretch pair at 512 worlds steps 22% faster with
+    32 / 128 than with the 128 / 400 it had before)."""
+    options = {
+        "nconmax": sum(e.contact_capacity for e in embodiments),
+        "njmax": sum(e.constraint_capacity for e in embodiments),
+        **DEFAULT_SOLVER_OPTIONS,
+    }
     return {**options, **(overrides or {})}
 
 
@@ -125,6 +126,7 @@ def build_pair_world(embodiments: tuple[Embodiment, Embodiment], num_worlds: int
     pair, slots = build_pair_builder(embodiments)
     scene = newton.ModelBuilder()
     register_geom_priority(scene)
+    scene.rigid_gap = 0.0  # as the agents' shapes (Embodiment.add_to_builder): no inactive contact band
     scene.add_ground_plane()
     scene.replicate(pair, copy_count=num_worlds)
     model = scene.finalize(device=device)

@@ -278,7 +278,7 @@ def test_playing_the_neutral_trajectory_keeps_both_standing_and_reports_the_step
 
 
 def test_contact_buffers_hold_a_standing_go2ar_pair():
-    """A Go2Ar pair makes ~190 contacts a world standing: its buffer is sized by the bodies'
+    """A Go2Ar pair makes ~30 contacts a world standing: its buffer is sized by the bodies'
     contact capacities, so none are dropped (an overflow drops contacts arbitrarily, feet included)."""
     env = InteractionEnv(("go2ar", "go2ar"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS)
     env.reset()
