@@ -175,7 +175,8 @@ class Embodiment:
     # two agents' sums): contacts, and constraint rows (4 per pyramidal contact, plus joint limits).
     # Measured with 64 worlds of random actions for 300 policy steps (the most in any world):
     # humanoid pair 21 contacts / 85 rows, child + humanoid 23 / 92, go2ar pair 35 / 140, Stretch
-    # pair 10 / 41. The humanoid's leave room for a body lying on the floor (~40 contacts).
+    # pair 10 / 41 (88 rows once trained to circle hand in hand). The humanoid's leave room for a
+    # body lying on the floor (~40 contacts).
     contact_capacity: int = 48
     constraint_capacity: int = 200
 
@@ -709,7 +710,7 @@ def _stretch() -> Embodiment:
         action_scale={"left_wheel": 6.0, "right_wheel": 6.0, "default": 1.1},
         mjcf_path=ASSET_DIR / "stretch.xml",
         contact_capacity=16,
-        constraint_capacity=64,
+        constraint_capacity=96,  # a trained circling pair reached 88 rows in a world
     )
 
 

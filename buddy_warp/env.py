@@ -38,6 +38,7 @@ by their bone lengths, the human counterpart of a body's L).
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import newton
@@ -55,6 +56,9 @@ from buddy_warp.skeleton import JOINT_INDEX, NUM_JOINTS
 from buddy_warp.world import AgentSlot, PairWorld, build_pair_world, pair_solver_options
 from kernels.interaction_graph import embedded_graph_features_from_body_q
 from kernels.rewards import FusedInteractionReward, RewardWeights, root_regularisers, torque_penalty
+
+#: policy steps between buffer checks on a GPU (each reads two counters back to the host)
+BUFFER_CHECK_INTERVAL = 100
 
 Obs = dict  # {"agent": [Tensor [W, obs_dims[0]], Tensor [W, obs_dims[1]]], "critic": Tensor [W, critic_obs_dim]}
 
@@ -202,6 +206,11 @@ class InteractionEnv:
         self.episode_length = torch.full((W,), self.episode_steps, dtype=torch.int64, device=dev)
         self.steps = torch.zeros(W, dtype=torch.int64, device=dev)
         self.frame = torch.zeros(W, dtype=torch.int32, device=dev)  # advanced in place: the reward kernel holds it
+        #: the most contacts (all worlds) and constraint rows (one world) any sim step needed so far,
+        #: checked every sim step on the CPU, every BUFFER_CHECK_INTERVAL policy steps on a GPU
+        self.buffer_peak = {"contacts": 0, "rows": 0}
+        self._buffer_warned = False
+        self._policy_steps = 0
 
         self.obs_dims = (self._agent_obs_dim(0), self._agent_obs_dim(1))
         self.action_dims = (self.slots[0].action_dim, self.slots[1].action_dim)
@@ -465,11 +474,44 @@ class InteractionEnv:
         frame = self.start_frame + torch.floor(steps * self._frames_per_step + 1e-6).to(torch.int64)
         return frame.clamp_max(self.num_frames - 1).to(torch.int32)
 
+    def buffer_usage(self) -> dict:
+        """Contacts of the last sim step (all worlds) and constraint rows (the fullest world), against
+        the solver's capacities. mujoco_warp counts past a full buffer and drops what does not fit."""
+        d = self.solver.mjw_data
+        return {
+            "contacts": int(d.nacon.numpy()[0]),
+            "contact_capacity": int(d.naconmax),
+            "rows": int(d.nefc.numpy().max()),
+            "row_capacity": int(d.njmax),
+        }
+
+    def _check_buffers(self) -> None:
+        usage = self.buffer_usage()
+        peak = self.buffer_peak
+        peak["contacts"] = max(peak["contacts"], usage["contacts"])
+        peak["rows"] = max(peak["rows"], usage["rows"])
+        over = usage["contacts"] > usage["contact_capacity"] or usage["rows"] > usage["row_capacity"]
+        if over and not self._buffer_warned:
+            self._buffer_warned = True
+            print(
+                f"warning: {'+'.join(self.agent_names)}: the solver's buffers overflowed, constraints were dropped "
+                f"(contacts {usage['contacts']} of {usage['contact_capacity']} for all worlds, rows {usage['rows']} "
+                f"of {usage['row_capacity']} in one world); raise the embodiments' contact_capacity / "
+                "constraint_capacity or pass solver_options",
+                file=sys.stderr,
+            )
+
     def _advance(self) -> tuple[Obs, torch.Tensor, torch.Tensor, dict]:
+        on_cpu = not wp.get_device(self.device).is_cuda
         for _ in range(self.decimation):
             self.solver.step(self.state_0, self.state_1, self.control, None, self.sim_dt)
             self.state_0, self.state_1 = self.state_1, self.state_0
             self._views["state_0"], self._views["state_1"] = self._views["state_1"], self._views["state_0"]
+            if on_cpu:
+                self._check_buffers()
+        self._policy_steps += 1
+        if not on_cpu and self._policy_steps % BUFFER_CHECK_INTERVAL == 0:
+            self._check_buffers()
         self.steps += 1
         self.frame.copy_(self._frame_after(self.steps))
 

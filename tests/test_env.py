@@ -288,3 +288,24 @@ def test_contact_buffers_hold_a_standing_go2ar_pair():
     capacity = int(env.solver.mjw_data.naconmax)
     assert 0 < contacts <= capacity, (contacts, capacity)
     assert capacity >= 2 * sum(e.contact_capacity for e in env.embodiments) - 1
+
+
+def test_buffer_usage_is_tracked_and_an_overflow_warns_once(capsys):
+    env = InteractionEnv(("stretch", "stretch"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS)
+    env.reset()
+    for _ in range(5):
+        env.step(zero_actions(env))
+    usage = env.buffer_usage()
+    assert 0 < env.buffer_peak["contacts"] <= usage["contact_capacity"]
+    assert 0 < env.buffer_peak["rows"] <= usage["row_capacity"]
+    assert "overflowed" not in capsys.readouterr().err
+    # rows for two wheels, a caster and the joint limits do not fit in 8
+    small = InteractionEnv(
+        ("stretch", "stretch"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS, solver_options={"njmax": 8}
+    )
+    small.reset()
+    for _ in range(3):
+        small.step(zero_actions(small))
+    assert small.buffer_peak["rows"] > small.buffer_usage()["row_capacity"] == 8
+    err = capsys.readouterr().err
+    assert err.count("overflowed") == 1 and "rows" in err and "constraint_capacity" in err
