@@ -5,7 +5,7 @@ mujoco_warp is shaped for the GPU. On a CPU two of its steps cost far more than 
 - The Newton solver factorizes the world's Hessian ``H = M + J^T D J`` (nv x nv; 138 x 138 for two
   humanoids) with a dense blocked tile Cholesky, up to three times a sim step. Outside the
   kinematic tree's pattern H is almost all zeros: two agents are independent trees unless they
-  touch. The dense factorization was 38% of a humanoid-pair step, and its tile storage is shared
+  touch. The dense factorization was 36% of a humanoid-pair step, and its tile storage is shared
   between threads, so two threads stepping two batches crashed.
 - The sparse L^T D L factorization of the inertia matrix runs as one launch per tree level (26
   levels for the humanoid pair, twice a step), each a tiny amount of work.
@@ -24,9 +24,9 @@ arithmetic sparsely:
 Dof order is depth first in MuJoCo, so the descendants of dof i are the contiguous range
 ``i + 1 .. subtree_end[i] - 1``; the pattern check reads the rest of each upper-triangle row.
 The swap is process-wide but inert elsewhere: CUDA devices, models of at most 32 dofs (which
-mujoco_warp solves with a single-tile Cholesky and no factor storage) and the deterministic
-mode go to the stock functions, and so do models whose dofs are not in depth-first order. ``install()`` refuses, leaving mujoco_warp as it is, if the
-functions it replaces are not the ones it was written against.
+mujoco_warp solves with a single-tile Cholesky and no factor storage), the deterministic mode and
+models whose dofs are not in depth-first order go to the stock functions. ``install()`` refuses,
+leaving mujoco_warp as it is, if the functions it replaces are not the ones it was written against.
 """
 
 from __future__ import annotations
