@@ -211,6 +211,7 @@ class InteractionEnv:
         self.buffer_peak = {"contacts": 0, "rows": 0}
         self._buffer_warned = False
         self._policy_steps = 0
+        self._on_cpu = not wp.get_device(self.device).is_cuda
 
         self.obs_dims = (self._agent_obs_dim(0), self._agent_obs_dim(1))
         self.action_dims = (self.slots[0].action_dim, self.slots[1].action_dim)
@@ -502,7 +503,7 @@ class InteractionEnv:
             )
 
     def _advance(self) -> tuple[Obs, torch.Tensor, torch.Tensor, dict]:
-        on_cpu = not wp.get_device(self.device).is_cuda
+        on_cpu = self._on_cpu
         for _ in range(self.decimation):
             self.solver.step(self.state_0, self.state_1, self.control, None, self.sim_dt)
             self.state_0, self.state_1 = self.state_1, self.state_0
