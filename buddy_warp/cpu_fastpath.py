@@ -246,46 +246,52 @@ def dof_tree(parent: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
 
 class _Cache:
     """Per-model constants and per-batch scratch, kept across steps (mujoco_warp rebuilds its solver
-    context every step)."""
+    context every step), each entry freed with the mujoco_warp Model or Data it belongs to."""
 
     def __init__(self) -> None:
-        self.trees: dict = {}
-        self.scratch: dict = {}
-        self.updates: dict = {}
+        self._entries: dict = {}
+
+    def _get(self, kind: str, owner, build):
+        key = (kind, id(owner))
+        if key not in self._entries:
+            self._entries[key] = build()
+            weakref.finalize(owner, self._entries.pop, key, None)
+        return self._entries[key]
 
     def tree(self, m):
         """The model's (anc_adr, anc_num, anc, subtree_end) as Warp arrays, or None where its dofs
         are not in depth-first order."""
-        key = id(m.dof_parentid)
-        if key not in self.trees:
+
+        def build():
             try:
                 arrays = dof_tree(m.dof_parentid.numpy())
             except ValueError:
-                self.trees[key] = (m.dof_parentid, None)
-            else:
-                self.trees[key] = (m.dof_parentid, tuple(wp.array(a, dtype=int, device=m.dof_parentid.device) for a in arrays))
-        return self.trees[key][1]
+                return None
+            return tuple(wp.array(a, dtype=int, device=m.dof_parentid.device) for a in arrays)
+
+        return self._get("tree", m, build)
 
     def batch(self, d, nv: int, device):
-        """Scratch of one mujoco_warp Data (so that batches stepped in parallel threads never share
-        it), freed with it."""
-        key = id(d)
-        if key not in self.scratch:
-            self.scratch[key] = (
+        """Scratch of one mujoco_warp Data, so that batches stepped in parallel threads never share it."""
+        return self._get(
+            "batch",
+            d,
+            lambda: (
                 wp.empty((d.nworld, nv), dtype=int, device=device),
                 wp.zeros(d.nworld, dtype=int, device=device),
                 wp.zeros(d.nworld, dtype=int, device=device),
-            )
-            weakref.finalize(d, self.scratch.pop, key, None)
-        return self.scratch[key]
+            ),
+        )
 
     def update_list(self, m):
-        key = id(m.M_rowadr)
-        if key not in self.updates:
-            levels = [u.numpy() for u in m.qLD_updates]  # stock order: deepest level first
+        """The model's inertia-factorization updates, all levels in the stock order (deepest first)."""
+
+        def build():
+            levels = [u.numpy() for u in m.qLD_updates]
             flat = np.concatenate(levels[::-1]) if levels else np.zeros((0, 3), np.int32)
-            self.updates[key] = (m.M_rowadr, wp.array(flat, dtype=wp.vec3i, device=m.M_rowadr.device))
-        return self.updates[key][1]
+            return wp.array(flat, dtype=wp.vec3i, device=m.M_rowadr.device)
+
+        return self._get("updates", m, build)
 
 
 _cache = _Cache()

@@ -192,7 +192,8 @@ class InteractionEnv:
         self.control = self.model.control()
         newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state_0)
         options = pair_solver_options(self.embodiments, solver_options)
-        self.cpu_fastpath = cpu_fastpath_module.use(cpu_fastpath) and not wp.get_device(self.device).is_cuda
+        self._on_cpu = not wp.get_device(self.device).is_cuda
+        self.cpu_fastpath = cpu_fastpath_module.use(cpu_fastpath) and self._on_cpu
         self.solver = newton.solvers.SolverMuJoCo(self.model, **options)
 
         W, dev = self.num_worlds, self.device
@@ -211,7 +212,6 @@ class InteractionEnv:
         self.buffer_peak = {"contacts": 0, "rows": 0}
         self._buffer_warned = False
         self._policy_steps = 0
-        self._on_cpu = not wp.get_device(self.device).is_cuda
 
         self.obs_dims = (self._agent_obs_dim(0), self._agent_obs_dim(1))
         self.action_dims = (self.slots[0].action_dim, self.slots[1].action_dim)
@@ -503,15 +503,14 @@ class InteractionEnv:
             )
 
     def _advance(self) -> tuple[Obs, torch.Tensor, torch.Tensor, dict]:
-        on_cpu = self._on_cpu
         for _ in range(self.decimation):
             self.solver.step(self.state_0, self.state_1, self.control, None, self.sim_dt)
             self.state_0, self.state_1 = self.state_1, self.state_0
             self._views["state_0"], self._views["state_1"] = self._views["state_1"], self._views["state_0"]
-            if on_cpu:
+            if self._on_cpu:
                 self._check_buffers()
         self._policy_steps += 1
-        if not on_cpu and self._policy_steps % BUFFER_CHECK_INTERVAL == 0:
+        if not self._on_cpu and self._policy_steps % BUFFER_CHECK_INTERVAL == 0:
             self._check_buffers()
         self.steps += 1
         self.frame.copy_(self._frame_after(self.steps))
