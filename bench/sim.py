@@ -1,10 +1,13 @@
-"""Benchmark of the world batch: Newton (SolverMuJoCo, mujoco_warp backend) against C MuJoCo.
+"""Benchmark of the world batch: Newton (SolverMuJoCo) against C MuJoCo.
 
 Steps N worlds of one agent pair with zero actions (PD targets at the neutral pose) and reports
 world-steps per second (one world advanced by one sim step of 1/120 s), in the same run as the same
 pair composed into one C MuJoCo model (``mujoco.MjSpec.attach``) stepped by ``mujoco.rollout`` with one
 thread and with every core. Newton runs on ``--device`` (cpu, or cuda through a captured CUDA graph of
-two steps); C MuJoCo always runs on the CPU. ``--solver-options`` (JSON) changes the solver on both
+two steps) with ``--physics``: "mujoco_c" (the CPU default: ``buddy_warp.mujoco_c``, SolverMuJoCo's
+conversions around C MuJoCo's step of each world, on every core) or "mujoco_warp" (mujoco_warp's
+kernels; the GPU default; on a CPU with ``buddy_warp.cpu_fastpath`` unless ``--stock``). A full run
+on the CPU with mujoco_c also times mujoco_warp, for comparison. C MuJoCo always runs on the CPU. ``--solver-options`` (JSON) changes the solver on both
 sides alike (same model, same dt, same solver settings), so the ratio compares like with like.
 Also measured: the full environment step (reward and observations included), Newton half-batches in
 two threads and in ``--processes`` processes (CPU only), the PD tracking error after ``--seconds``
@@ -12,6 +15,7 @@ two threads and in ``--processes`` processes (CPU only), the PD tracking error a
 time (per-kernel wall time and launches per step, CPU only).
 
     python -m bench.sim --agents humanoid,humanoid --worlds 64 --seconds 5 --json out/sim.json
+    python -m bench.sim --physics mujoco_warp --worlds 64            # mujoco_warp's kernels on the CPU
     python -m bench.sim --device cuda --worlds 4096 --json out/sim_cuda.json
     python -m bench.sim --solver-options '{"solver": "cg", "iterations": 6}' --seconds 1
     python -m bench.sim --sweep --seconds 0.5 --json out/sim_sweep.json   # every pairing, N = 1 ... 1024
@@ -38,6 +42,7 @@ import torch
 from buddy_warp.atomic import write_text_atomic
 from buddy_warp.embodiments import EMBODIMENT_NAMES, Embodiment, get_embodiment
 from buddy_warp.errors import BuddyError, report_errors
+from buddy_warp.mujoco_c import PHYSICS, resolve_physics
 from buddy_warp.world import pair_solver_options
 
 SIM_DT = 1.0 / 120.0
@@ -53,15 +58,19 @@ _MJ_ENUMS = {
 _MJ_OPTIONS = ("solver", "cone", "integrator", "jacobian", "iterations", "ls_iterations", "tolerance", "ls_tolerance", "impratio")
 
 
-def _newton_batch(agents: tuple[str, str], worlds: int, device: str = "cpu", options: dict | None = None, fastpath: bool = True):
+def _newton_batch(
+    agents: tuple[str, str], worlds: int, device: str = "cpu", options: dict | None = None, fastpath: bool = True,
+    physics: str = "mujoco_warp", threads: int | None = None,
+):
     """(model, solver, state_0, state_1, control, world) of ``worlds`` worlds at the neutral pose;
-    ``fastpath``: with ``buddy_warp.cpu_fastpath`` (CPU only), else mujoco_warp's own kernels."""
+    ``physics`` mujoco_c: advanced in C MuJoCo on ``threads`` threads (default: every core);
+    mujoco_warp: with ``buddy_warp.cpu_fastpath`` if ``fastpath`` (CPU only), else its own kernels."""
     import newton
 
-    from buddy_warp import cpu_fastpath
+    from buddy_warp import cpu_fastpath, mujoco_c
     from buddy_warp.world import build_pair_world
 
-    cpu_fastpath.use(fastpath)
+    cpu_fastpath.use(fastpath and physics == "mujoco_warp")
 
     embodiments = (get_embodiment(agents[0]), get_embodiment(agents[1]))
     world = build_pair_world(embodiments, worlds, device)
@@ -69,6 +78,8 @@ def _newton_batch(agents: tuple[str, str], worlds: int, device: str = "cpu", opt
     s0, s1, control = model.state(), model.state(), model.control()
     newton.eval_fk(model, model.joint_q, model.joint_qd, s0)
     solver = newton.solvers.SolverMuJoCo(model, **pair_solver_options(embodiments, options))
+    if physics == "mujoco_c":
+        mujoco_c.attach(solver, threads)
     return model, solver, s0, s1, control, world
 
 
@@ -109,11 +120,14 @@ class PairStepper:
         wp.synchronize()
 
 
-def newton_rate(agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None, fastpath: bool = True) -> dict:
+def newton_rate(
+    agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None, fastpath: bool = True,
+    physics: str = "mujoco_warp", threads: int | None = None,
+) -> dict:
     """World-steps/s of the bare Newton batch, and the hinge tracking error after ``steps`` (even)."""
     import warp as wp
 
-    _, solver, s0, s1, control, world = _newton_batch(agents, worlds, device, options, fastpath)
+    _, solver, s0, s1, control, world = _newton_batch(agents, worlds, device, options, fastpath, physics, threads)
     stepper = PairStepper(solver, s0, s1, control, device)
     stepper.run(4)  # warm-up (and, on CPU, the first launches of every kernel)
     start = time.perf_counter()
@@ -153,13 +167,19 @@ def _stand_graph():
     return EmbeddedGraph.from_edges(clip, np.broadcast_to(edges, (frames, 4, 2)).copy())
 
 
-def env_rate(agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None, fastpath: bool = True) -> dict:
+def env_rate(
+    agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None, fastpath: bool = True,
+    physics: str = "mujoco_warp",
+) -> dict:
     """Sim world-steps/s of ``InteractionEnv.step`` (physics, reward, observations, resets)."""
     import warp as wp
 
     from buddy_warp.env import InteractionEnv
 
-    env = InteractionEnv(agents, _stand_graph(), worlds, device, seed=0, episode_seconds=5.0, solver_options=options, cpu_fastpath=fastpath)
+    env = InteractionEnv(
+        agents, _stand_graph(), worlds, device, seed=0, episode_seconds=5.0, solver_options=options, cpu_fastpath=fastpath,
+        physics=physics,
+    )
     env.reset()
     zero = [torch.zeros(worlds, n, device=device) for n in env.action_dims]
     for _ in range(2):
@@ -183,7 +203,10 @@ def _step_batch(batch: list, steps: int) -> None:
     batch[1], batch[2] = s0, s1
 
 
-def threads_rate(agents: tuple[str, str], worlds: int, steps: int, options: dict | None = None, parts: int = 2, fastpath: bool = True) -> dict:
+def threads_rate(
+    agents: tuple[str, str], worlds: int, steps: int, options: dict | None = None, parts: int = 2, fastpath: bool = True,
+    physics: str = "mujoco_warp",
+) -> dict:
     """World-steps/s of ``parts`` batches of ``worlds / parts`` worlds stepped by ``parts`` Python
     threads at once. Warp calls a CPU kernel through ctypes, which releases the GIL while the kernel
     runs, so the threads could overlap except for the Python side of each launch. The batches are
@@ -193,7 +216,7 @@ def threads_rate(agents: tuple[str, str], worlds: int, steps: int, options: dict
     child process and records a crash."""
     batches = []
     for _ in range(parts):
-        _, solver, s0, s1, control, _ = _newton_batch(agents, worlds // parts, "cpu", options, fastpath)
+        _, solver, s0, s1, control, _ = _newton_batch(agents, worlds // parts, "cpu", options, fastpath, physics, 1)
         batch = [solver, s0, s1, control]
         _step_batch(batch, 3)
         batches.append(batch)
@@ -235,7 +258,9 @@ def in_child_process(fn_name: str, *args) -> dict:
 _PROCESS_TIMEOUT_S = 900.0  # build + compile + warm-up + the timed steps of one process, at most
 
 
-def _process_worker(index: int, agents, worlds: int, steps: int, options: dict, barrier, queue, fastpath: bool = True) -> None:
+def _process_worker(
+    index: int, agents, worlds: int, steps: int, options: dict, barrier, queue, fastpath: bool = True, physics: str = "mujoco_warp"
+) -> None:
     """One process of ``processes_rate``: build and warm up its own batch, wait for the others, time
     ``steps`` steps, send (index, worlds, start, end) or (index, "error", message)."""
     try:
@@ -243,7 +268,7 @@ def _process_worker(index: int, agents, worlds: int, steps: int, options: dict, 
         import warp as wp
 
         wp.config.quiet = True
-        _, solver, s0, s1, control, _ = _newton_batch(agents, worlds, "cpu", options, fastpath)
+        _, solver, s0, s1, control, _ = _newton_batch(agents, worlds, "cpu", options, fastpath, physics, 1)
         stepper = PairStepper(solver, s0, s1, control, "cpu")
         stepper.run(4)
         barrier.wait(timeout=_PROCESS_TIMEOUT_S)
@@ -255,7 +280,10 @@ def _process_worker(index: int, agents, worlds: int, steps: int, options: dict, 
         queue.put((index, "error", f"{type(e).__name__}: {e}"))
 
 
-def processes_rate(agents: tuple[str, str], worlds: int, steps: int, options: dict | None = None, parts: int = 2, fastpath: bool = True) -> dict:
+def processes_rate(
+    agents: tuple[str, str], worlds: int, steps: int, options: dict | None = None, parts: int = 2, fastpath: bool = True,
+    physics: str = "mujoco_warp",
+) -> dict:
     """World-steps/s of ``parts`` processes, each stepping its own share of the ``worlds`` (the shares
     differ by at most one world) from a common start (a barrier after every process has built,
     compiled and warmed up its batch). Combined rate: all world-steps over the span from the first
@@ -265,7 +293,7 @@ def processes_rate(agents: tuple[str, str], worlds: int, steps: int, options: di
     barrier, queue = ctx.Barrier(parts), ctx.Queue()
     shares = [worlds // parts + (1 if i < worlds % parts else 0) for i in range(parts)]
     procs = [
-        ctx.Process(target=_process_worker, args=(i, agents, n, steps, dict(options or {}), barrier, queue, fastpath))
+        ctx.Process(target=_process_worker, args=(i, agents, n, steps, dict(options or {}), barrier, queue, fastpath, physics))
         for i, n in enumerate(shares)
     ]
     for p in procs:
@@ -378,12 +406,16 @@ def _newton_coords_from_qpos(qpos: np.ndarray, embodiments: tuple[Embodiment, Em
 # ----------------------------------------------------------------------------- profile
 
 
-def kernel_profile(agents: tuple[str, str], worlds: int, steps: int = 10, top: int = 12, options: dict | None = None, fastpath: bool = True) -> dict:
+def kernel_profile(
+    agents: tuple[str, str], worlds: int, steps: int = 10, top: int = 12, options: dict | None = None, fastpath: bool = True,
+    physics: str = "mujoco_warp",
+) -> dict:
     """Where one Newton step's time goes: wall time and launches per step of each kernel (Warp CPU
-    launches run synchronously, so timing the launch call times the kernel plus its launch cost)."""
+    launches run synchronously, so timing the launch call times the kernel plus its launch cost);
+    with mujoco_c, the Warp launches are SolverMuJoCo's conversions and the rest is C MuJoCo."""
     import warp as wp
 
-    _, solver, s0, s1, control, _ = _newton_batch(agents, worlds, "cpu", options, fastpath)
+    _, solver, s0, s1, control, _ = _newton_batch(agents, worlds, "cpu", options, fastpath, physics)
     for _ in range(3):
         solver.step(s0, s1, control, None, SIM_DT)
         s0, s1 = s1, s0
@@ -437,14 +469,18 @@ def measure(
     options: dict | None = None,
     processes: int = 2,
     fastpath: bool = True,
+    physics: str = "auto",
 ) -> dict:
-    """One row: Newton (on ``device``) and C MuJoCo (CPU) on ``worlds`` worlds for ``seconds`` of
-    simulated time, both with the solver ``options`` (on top of ``pair_solver_options``); Newton
-    with ``buddy_warp.cpu_fastpath`` unless ``fastpath`` is False."""
+    """One row: Newton (on ``device``, with ``physics``) and C MuJoCo (CPU) on ``worlds`` worlds for
+    ``seconds`` of simulated time, both with the solver ``options`` (on top of
+    ``pair_solver_options``); mujoco_warp with ``buddy_warp.cpu_fastpath`` unless ``fastpath`` is False."""
+    from buddy_warp.mujoco_c import default_threads
+
     options = dict(options or {})
+    physics = resolve_physics(physics, device)
     steps = 2 * max(1, int(round(seconds / SIM_DT / 2)))  # whole pairs of steps (PairStepper)
     embodiments = (get_embodiment(agents[0]), get_embodiment(agents[1]))
-    newton_result = newton_rate(agents, worlds, steps, device, options, fastpath)
+    newton_result = newton_rate(agents, worlds, steps, device, options, fastpath, physics)
     c1 = mujoco_c_rate(agents, worlds, steps, threads=1, options=options)
     cores = os.cpu_count() or 1
     cn = mujoco_c_rate(agents, worlds, steps, threads=cores, options=options) if cores > 1 else c1
@@ -458,7 +494,9 @@ def measure(
         "device": device,
         "cuda_graph": newton_result["cuda_graph"],
         "cuda_graph_error": newton_result["cuda_graph_error"],
-        "cpu_fastpath": bool(fastpath and on_cpu),
+        "physics": physics,
+        "physics_threads": default_threads() if physics == "mujoco_c" else None,
+        "cpu_fastpath": bool(fastpath and on_cpu and physics == "mujoco_warp"),
         "solver_options": solver_options,
         "options_newton_only": sorted(k for k in solver_options if k not in _MJ_OPTIONS),
         "load_average_1min": os.getloadavg()[0],
@@ -483,26 +521,32 @@ def measure(
             ]
         )
         row["hinge_difference_to_mujoco_c_max_rad"] = float(np.abs(c_coords[hinge] - n_coords[hinge]).max())
-        row["env_step"] = env_rate(agents, worlds, steps, device, options, fastpath)
-        if on_cpu and cores > 1 and worlds >= 2:
-            row["two_threads"] = in_child_process("threads_rate", agents, worlds, steps, options, 2, fastpath)
+        row["env_step"] = env_rate(agents, worlds, steps, device, options, fastpath, physics)
+        if physics == "mujoco_c":  # the same batch on one thread, and the other physics for comparison
+            row["one_thread"] = newton_rate(agents, worlds, steps, device, options, fastpath, physics, threads=1)
+            row["mujoco_warp"] = newton_rate(agents, worlds, steps, device, options, fastpath, "mujoco_warp")
+            for key in ("one_thread", "mujoco_warp"):
+                row[key].pop("final_joint_q")
+            row["ratio_mujoco_warp_to_mujoco_c"] = row["mujoco_warp"]["world_steps_per_s"] / best_c
+        elif on_cpu and cores > 1 and worlds >= 2:
+            row["two_threads"] = in_child_process("threads_rate", agents, worlds, steps, options, 2, fastpath, physics)
         if on_cpu and processes > 1 and worlds >= processes:
-            row["processes"] = processes_rate(agents, worlds, steps, options, parts=processes, fastpath=fastpath)
+            row["processes"] = processes_rate(agents, worlds, steps, options, processes, fastpath, physics)
             row["ratio_processes_to_mujoco_c"] = row["processes"].get("world_steps_per_s", 0.0) / best_c
         if on_cpu:
-            row["profile"] = kernel_profile(agents, worlds, options=options, fastpath=fastpath)
+            row["profile"] = kernel_profile(agents, worlds, options=options, fastpath=fastpath, physics=physics)
     return row
 
 
 def print_table(rows: list[dict]) -> None:
-    print(f"{'agents':<20} {'N':>5} {'Newton ws/s':>12} {'MuJoCo C ws/s':>14} {'ratio':>6} {'track err':>10}")
+    print(f"{'agents':<20} {'N':>5} {'physics':<12} {'Newton ws/s':>12} {'MuJoCo C ws/s':>14} {'ratio':>6} {'track err':>10}")
     for r in rows:
         print(
-            f"{','.join(r['agents']):<20} {r['worlds']:>5} {r['world_steps_per_s']:>12.0f} "
+            f"{','.join(r['agents']):<20} {r['worlds']:>5} {r['physics']:<12} {r['world_steps_per_s']:>12.0f} "
             f"{r['baseline']['mujoco_c_world_steps_per_s']:>14.0f} {r['ratio_newton_to_mujoco_c']:>6.2f} "
             f"{r['tracking_error_max_rad']:>10.4f}"
         )
-        for key in ("env_step", "two_threads", "processes"):
+        for key in ("env_step", "one_thread", "mujoco_warp", "two_threads", "processes"):
             if key in r and "crashed" in r[key]:
                 print(f"    {key:<14} crashed ({r[key]['crashed']})")
             elif key in r:
@@ -510,6 +554,8 @@ def print_table(rows: list[dict]) -> None:
                 if key == "processes":
                     p = r[key]
                     extra = f" ({p['parts']} processes, overlap {p['overlap']:.2f}, ratio {r['ratio_processes_to_mujoco_c']:.2f})"
+                elif key == "mujoco_warp":
+                    extra = f" (ratio {r['ratio_mujoco_warp_to_mujoco_c']:.2f})"
                 print(f"    {key:<14} {r[key]['world_steps_per_s']:>10.0f} world-steps/s{extra}")
         if "hinge_difference_to_mujoco_c_max_rad" in r:
             print(f"    hinge difference to C MuJoCo after {r['sim_steps']} steps: {r['hinge_difference_to_mujoco_c_max_rad']:.4f} rad")
@@ -563,7 +609,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--solver-options", default="{}", help="JSON of SolverMuJoCo options, applied to C MuJoCo too")
     parser.add_argument("--processes", type=int, default=2, help="Newton processes of the split-batch measurement (CPU; 0: skip)")
     parser.add_argument(
-        "--stock", action="store_true", help="Newton with mujoco_warp's own kernels only (no buddy_warp.cpu_fastpath), for comparison"
+        "--physics", default="auto", choices=PHYSICS,
+        help="Newton's physics: mujoco_c (C MuJoCo's step inside SolverMuJoCo, every core) or mujoco_warp "
+        "(its kernels); auto: mujoco_c on the CPU, mujoco_warp on cuda",
+    )
+    parser.add_argument(
+        "--stock", action="store_true", help="mujoco_warp with its own kernels only (no buddy_warp.cpu_fastpath), for comparison"
     )
     parser.add_argument("--json", default=None, help="write the results here (atomically)")
     args = parser.parse_args(argv)
@@ -576,6 +627,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.device == "cuda" and not wp.is_cuda_available():
         raise BuddyError("--device cuda: Warp finds no CUDA device on this machine")
     options = parse_solver_options(args.solver_options)
+    resolve_physics(args.physics, args.device)
     from tqdm import tqdm
 
     if args.sweep:
@@ -587,7 +639,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         jobs = [(parse_agents(args.agents or "humanoid,humanoid"), args.worlds, True)]
     rows = [
-        measure(agents, n, args.seconds, full, args.device, options, args.processes, not args.stock)
+        measure(agents, n, args.seconds, full, args.device, options, args.processes, not args.stock, args.physics)
         for agents, n, full in tqdm(jobs, desc="bench.sim", file=sys.stderr)
     ]
     print_table(rows)

@@ -1,8 +1,8 @@
 """The interaction environment: N Newton worlds, each a pair of agents imitating one demonstration.
 
 Every world holds two agents (any two embodiments) on a ground plane, PD position control, simulated
-by SolverMuJoCo (the mujoco_warp backend: the one Newton solver measured to track hinge and
-ball-joint PD targets) at ``sim_dt`` = 1/120 s with the policy at 60 Hz (``decimation`` 2). The reward is the
+by SolverMuJoCo (the one Newton solver measured to track hinge and ball-joint PD targets) at
+``sim_dt`` = 1/120 s with the policy at 60 Hz (``decimation`` 2). The reward is the
 interaction-consistency reward of ``kernels.rewards`` computed on ``state.body_q`` through the vertex
 correspondence, plus the root-height, tilt and torque regularisers.
 
@@ -15,6 +15,12 @@ returned is the first of the new episode.
 
 All state stays in Warp/torch arrays on the env's device; the step loop makes no host copies (views
 through ``wp.to_torch``; resets are masked on the device).
+
+Physics (``physics``): "mujoco_c" advances SolverMuJoCo's worlds in C MuJoCo on the CPU's cores
+(``buddy_warp.mujoco_c``: the same model and conversions, each world stepped as MuJoCo steps it;
+7-10x faster than mujoco_warp's kernels on this CPU); "mujoco_warp" runs mujoco_warp's kernels
+(with ``buddy_warp.cpu_fastpath`` on a CPU). "auto", the default: mujoco_c on a CPU, mujoco_warp on
+a GPU.
 
 Besides ``reset()`` / ``step(actions)``: ``reset(mask)`` resets some worlds, ``reset_to(frame, joint_q)``
 starts every world at one frame (optionally in given coordinates), ``step_targets(joint_q)`` steps
@@ -47,6 +53,7 @@ import torch
 import warp as wp
 
 from buddy_warp import cpu_fastpath as cpu_fastpath_module
+from buddy_warp import mujoco_c
 from buddy_warp.correspondence import correspond
 from buddy_warp.eig import EmbeddedGraph
 from buddy_warp.embodiments import ROOT_COORDS, Embodiment, get_embodiment
@@ -161,10 +168,14 @@ class InteractionEnv:
         reset_noise: ResetNoise = ResetNoise(),
         solver_options: dict | None = None,
         cpu_fastpath: bool = True,
+        physics: str = "auto",
+        physics_threads: int | None = None,
     ) -> None:
-        """``solver_options`` override ``pair_solver_options``; ``cpu_fastpath`` (on a CPU device) steps
-        SolverMuJoCo with ``buddy_warp.cpu_fastpath``'s sparse factorizations (the same results,
-        about a quarter faster for two humanoids); it is process-wide while installed."""
+        """``solver_options`` override ``pair_solver_options``. ``physics``: "auto", "mujoco_c" or
+        "mujoco_warp" (module docstring); ``physics_threads``: threads of mujoco_c (default: this
+        process's share of the cores). ``cpu_fastpath`` (mujoco_warp on a CPU) steps with
+        ``buddy_warp.cpu_fastpath``'s sparse factorizations (the same results, about a quarter
+        faster for two humanoids); it is process-wide while installed."""
         if eig is None:
             raise BuddyError("InteractionEnv needs an embedded interaction graph (eig=EmbeddedGraph)")
         if len(agents) != 2:
@@ -193,8 +204,10 @@ class InteractionEnv:
         newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state_0)
         options = pair_solver_options(self.embodiments, solver_options)
         self._on_cpu = not wp.get_device(self.device).is_cuda
-        self.cpu_fastpath = cpu_fastpath_module.use(cpu_fastpath) and self._on_cpu
+        self.physics = physics = mujoco_c.resolve_physics(physics, "cpu" if self._on_cpu else self.device)
+        self.cpu_fastpath = physics == "mujoco_warp" and self._on_cpu and cpu_fastpath_module.use(cpu_fastpath)
         self.solver = newton.solvers.SolverMuJoCo(self.model, **options)
+        self.physics_core = mujoco_c.attach(self.solver, physics_threads) if physics == "mujoco_c" else None
 
         W, dev = self.num_worlds, self.device
         self._setup_views()
@@ -477,7 +490,18 @@ class InteractionEnv:
 
     def buffer_usage(self) -> dict:
         """Contacts of the last sim step (all worlds) and constraint rows (the fullest world), against
-        the solver's capacities. mujoco_warp counts past a full buffer and drops what does not fit."""
+        the solver's capacities. mujoco_warp counts past a full buffer and drops what does not fit;
+        C MuJoCo (physics mujoco_c) sizes both per step within its arena: capacities None, and
+        "full_worlds" counts the worlds whose step ran out of it."""
+        if self.physics_core is not None:
+            counts = self.physics_core.counts()
+            return {
+                "contacts": counts["contacts"],
+                "contact_capacity": None,
+                "rows": counts["rows"],
+                "row_capacity": None,
+                "full_worlds": counts["full_worlds"],
+            }
         d = self.solver.mjw_data
         return {
             "contacts": int(d.nacon.numpy()[0]),
@@ -491,6 +515,15 @@ class InteractionEnv:
         peak = self.buffer_peak
         peak["contacts"] = max(peak["contacts"], usage["contacts"])
         peak["rows"] = max(peak["rows"], usage["rows"])
+        if usage["contact_capacity"] is None:
+            if usage["full_worlds"] and not self._buffer_warned:
+                self._buffer_warned = True
+                print(
+                    f"warning: {'+'.join(self.agent_names)}: {usage['full_worlds']} world(s) ran out of C MuJoCo's "
+                    "arena for contacts or constraint rows (MuJoCo dropped them); raise the model's memory",
+                    file=sys.stderr,
+                )
+            return
         over = usage["contacts"] > usage["contact_capacity"] or usage["rows"] > usage["row_capacity"]
         if over and not self._buffer_warned:
             self._buffer_warned = True

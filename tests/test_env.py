@@ -16,6 +16,7 @@ from buddy_warp.clip import InteractionClip
 from buddy_warp.correspondence import correspond
 from buddy_warp.eig import EmbeddedGraph
 from buddy_warp.env import InteractionEnv
+from buddy_warp.errors import BuddyError
 from buddy_warp.retarget import human_morphology_length
 
 WORLDS = 4
@@ -278,9 +279,11 @@ def test_playing_the_neutral_trajectory_keeps_both_standing_and_reports_the_step
 
 
 def test_contact_buffers_hold_a_standing_go2ar_pair():
-    """A Go2Ar pair makes ~30 contacts a world standing: its buffer is sized by the bodies'
+    """A Go2Ar pair makes ~30 contacts a world standing: mujoco_warp's buffer is sized by the bodies'
     contact capacities, so none are dropped (an overflow drops contacts arbitrarily, feet included)."""
-    env = InteractionEnv(("go2ar", "go2ar"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS)
+    env = InteractionEnv(
+        ("go2ar", "go2ar"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS, physics="mujoco_warp"
+    )
     env.reset()
     for _ in range(20):
         env.step(zero_actions(env))
@@ -291,7 +294,9 @@ def test_contact_buffers_hold_a_standing_go2ar_pair():
 
 
 def test_buffer_usage_is_tracked_and_an_overflow_warns_once(capsys):
-    env = InteractionEnv(("stretch", "stretch"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS)
+    env = InteractionEnv(
+        ("stretch", "stretch"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS, physics="mujoco_warp"
+    )
     env.reset()
     for _ in range(5):
         env.step(zero_actions(env))
@@ -301,7 +306,8 @@ def test_buffer_usage_is_tracked_and_an_overflow_warns_once(capsys):
     assert "overflowed" not in capsys.readouterr().err
     # rows for two wheels, a caster and the joint limits do not fit in 8
     small = InteractionEnv(
-        ("stretch", "stretch"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS, solver_options={"njmax": 8}
+        ("stretch", "stretch"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS,
+        solver_options={"njmax": 8}, physics="mujoco_warp",
     )
     small.reset()
     for _ in range(3):
@@ -309,3 +315,25 @@ def test_buffer_usage_is_tracked_and_an_overflow_warns_once(capsys):
     assert small.buffer_peak["rows"] > small.buffer_usage()["row_capacity"] == 8
     err = capsys.readouterr().err
     assert err.count("overflowed") == 1 and "rows" in err and "constraint_capacity" in err
+
+
+def test_c_physics_reports_what_mujoco_warp_counts(capsys):
+    """C MuJoCo sizes contacts and rows per step: the env reports the same counts as mujoco_warp for
+    the same standing pair, with no capacities, and warns of nothing."""
+    counts = {}
+    for physics in ("mujoco_c", "mujoco_warp"):
+        env = InteractionEnv(("stretch", "stretch"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS, physics=physics)
+        assert env.physics == physics and (env.physics_core is not None) == (physics == "mujoco_c")
+        env.reset()
+        for _ in range(5):
+            env.step(zero_actions(env))
+        counts[physics] = env.buffer_usage()
+    c, warp = counts["mujoco_c"], counts["mujoco_warp"]
+    assert c["contact_capacity"] is None and c["row_capacity"] is None and c["full_worlds"] == 0
+    assert c["contacts"] == warp["contacts"] > 0 and c["rows"] == warp["rows"] > 0
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_physics_choice_is_checked():
+    with pytest.raises(BuddyError, match="physics 'bullet'"):
+        InteractionEnv(("stretch", "stretch"), facing_pair_graph(), 1, "cpu", physics="bullet")

@@ -82,7 +82,8 @@ def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     import scenes
     from buddy_warp.embodiments import EMBODIMENT_NAMES
-    from train.transfer import check_args, fallback_eig, make_env
+    from buddy_warp.mujoco_c import resolve_physics
+    from train.transfer import check_args, fallback_eig, make_env, torch_threads
 
     check_args(args)
     if args.agent not in EMBODIMENT_NAMES:
@@ -95,7 +96,7 @@ def main(argv: list[str] | None = None) -> None:
     checkpoint = out / CHECKPOINT_NAME
     if checkpoint.is_file() and not args.resume:
         raise BuddyError(f"{out}: already holds a pretraining run; pass --resume or choose another --out")
-    torch.set_num_threads(1)
+    torch.set_num_threads(torch_threads(resolve_physics("auto", args.device)))
     torch.manual_seed(args.seed)
     from buddy_warp.retarget import ik_retarget
 

@@ -32,6 +32,7 @@ import torch
 from buddy_warp.atomic import write_text_atomic
 from buddy_warp.eig import EmbeddedGraph, load_eig
 from buddy_warp.errors import BuddyError, report_errors
+from buddy_warp.mujoco_c import PHYSICS, resolve_physics
 from buddy_warp.rl import HierarchicalActorCritic, OnPolicyRunner, PolicyConfig, PPOConfig, RunnerConfig
 from buddy_warp.rl.runner import CHECKPOINT_NAME, rank, world_size
 from buddy_warp.rl.shaping import ShapedInteractionReward
@@ -135,6 +136,15 @@ def given_eig(path: Path, scene: str) -> EmbeddedGraph:
     return eig
 
 
+def torch_threads(physics: str) -> int:
+    """Torch threads of a training process: with mujoco_c, this process's share of the cores (the
+    physics and the PPO update take turns, and the update runs 1.4x faster on two cores); with
+    mujoco_warp one (Warp runs a CPU kernel on one thread; a second torch thread only contends)."""
+    from buddy_warp.mujoco_c import default_threads
+
+    return default_threads() if physics == "mujoco_c" else 1
+
+
 def make_env(agents: tuple[str, str], eig: EmbeddedGraph, worlds: int, device: str, seed: int, **kwargs: Any):
     from buddy_warp.env import InteractionEnv
 
@@ -184,6 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="run folder (default runs/<scene>-<A>-<B>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
+    p.add_argument("--physics", default="auto", choices=PHYSICS,
+                   help="mujoco_c: C MuJoCo's step on every core (CPU); mujoco_warp: its Warp kernels; "
+                        "auto: mujoco_c on the CPU, mujoco_warp on cuda")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--pretrained", default=None, help="pretrained low level(s), comma-separated "
                    "(default runs/pretrain-<agent>/low_level.pt where present)")
@@ -210,6 +223,7 @@ def check_args(args: argparse.Namespace) -> None:
         raise BuddyError(f"--device {args.device!r}: expected cpu or cuda")
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         raise BuddyError(f"--device {args.device}: CUDA is not available on this machine")
+    resolve_physics(getattr(args, "physics", "auto"), args.device)
 
 
 def init_distributed(device: str) -> str:
@@ -238,7 +252,8 @@ def main(argv: list[str] | None = None) -> None:
     checkpoint = out / CHECKPOINT_NAME
     if checkpoint.is_file() and not args.resume:
         raise BuddyError(f"{out}: already holds a run; pass --resume to continue it or choose another --out")
-    torch.set_num_threads(1)  # the env's Warp kernels run on one thread; a second torch thread only contends
+    physics = resolve_physics(args.physics, args.device)
+    torch.set_num_threads(torch_threads(physics))
     device = init_distributed(args.device)
     torch.manual_seed(args.seed)  # the same initial parameters on every rank (rank 0's are broadcast anyway)
     seed = args.seed + 1000 * rank()
@@ -256,7 +271,7 @@ def main(argv: list[str] | None = None) -> None:
             eig, eig_method = scene_eig(args.scene, progress=False)
     else:
         eig, eig_method = scene_eig(args.scene)
-    env = make_env(agents, eig, args.worlds, device, seed)
+    env = make_env(agents, eig, args.worlds, device, seed, physics=physics)
     if args.shaping > 0:
         env = ShapedInteractionReward(env, args.shaping)
     policy = make_policy(env, agents)
@@ -281,6 +296,7 @@ def main(argv: list[str] | None = None) -> None:
         "processes": world_size(),
         "seed": args.seed,
         "device": args.device,
+        "physics": env.physics,
         "eig": eig_method,
         "budget": {"iterations": iterations, "minutes": minutes},
         "shaping": args.shaping,

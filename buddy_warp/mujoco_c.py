@@ -1,0 +1,234 @@
+"""C MuJoCo as the physics core of Newton's SolverMuJoCo, over every world of a batch, in threads.
+
+Newton's SolverMuJoCo converts a Newton model into one MuJoCo model per world and, each step, moves
+the Newton state and control into MuJoCo's data (``_apply_mjc_control``, ``_update_mjc_data``),
+advances it (``_mujoco_warp_step``), and moves the result back (``_update_newton_state``: joint
+coordinates, then forward kinematics into ``state.body_q``). Its own C MuJoCo mode
+(``use_mujoco_cpu=True``) simulates only the template world. ``attach`` keeps the solver and all
+its conversions and replaces only the advance: each world's MuJoCo state is read from the solver's
+``mjw_data`` (a zero-copy view on the CPU), stepped by ``mujoco.mj_step`` on the solver's own
+compiled ``mj_model``, and written back. The worlds are split over threads, each with one
+``MjData`` into which a world's whole integration state is set before its step (``mj_setState``
+with ``mjSTATE_INTEGRATION``: everything ``mj_step`` depends on, warm start included), so the
+memory does not grow with the batch. ``mj_step`` releases Python's GIL, so the threads run on
+separate cores in one process.
+
+Why: on a CPU, Warp runs each kernel on one thread and mujoco_warp's step is ~150 GPU-shaped
+launches; C MuJoCo on the same model is several times faster (``bench.sim`` measures both). The
+solver's contract is unchanged: the same state, control and reset, the same model (the solver's
+``mj_model`` is the one ``mjw_model`` was put from), each world stepped exactly as MuJoCo steps it.
+It is a CPU backend: ``attach`` refuses a CUDA solver.
+
+    solver = newton.solvers.SolverMuJoCo(model, ...)
+    core = mujoco_c.attach(solver)           # from now on solver.step advances in C MuJoCo
+    core.counts()                             # contacts and constraint rows of the last step
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import weakref
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from buddy_warp.errors import BuddyError
+
+#: the physics a world batch can run on: "mujoco_c" (this module), "mujoco_warp" (its Warp kernels),
+#: "auto" (mujoco_c on a CPU, mujoco_warp on a GPU)
+PHYSICS = ("auto", "mujoco_c", "mujoco_warp")
+
+
+def resolve_physics(physics: str, device: str) -> str:
+    """``physics`` for a batch on ``device`` ("auto" resolved); a BuddyError if unknown or impossible."""
+    if physics not in PHYSICS:
+        raise BuddyError(f"physics {physics!r}: expected one of {', '.join(PHYSICS)}")
+    on_cpu = not str(device).startswith("cuda")
+    if physics == "auto":
+        return "mujoco_c" if on_cpu else "mujoco_warp"
+    if physics == "mujoco_c" and not on_cpu:
+        raise BuddyError(f"physics mujoco_c runs on the CPU, not on {device}; use mujoco_warp")
+    return physics
+
+
+#: mjtState components of ``mjSTATE_INTEGRATION`` -> the mujoco_warp Data field holding them
+_FIELDS = {
+    "TIME": "time",
+    "QPOS": "qpos",
+    "QVEL": "qvel",
+    "ACT": "act",
+    "HISTORY": "history",
+    "WARMSTART": "qacc_warmstart",
+    "CTRL": "ctrl",
+    "QFRC_APPLIED": "qfrc_applied",
+    "XFRC_APPLIED": "xfrc_applied",
+    "EQ_ACTIVE": "eq_active",
+    "MOCAP_POS": "mocap_pos",
+    "MOCAP_QUAT": "mocap_quat",
+    "USERDATA": "userdata",
+    "PLUGIN": "plugin_state",
+}
+#: the components ``mj_step`` changes: written back after each step
+_OUTPUTS = ("TIME", "QPOS", "QVEL", "ACT", "HISTORY", "WARMSTART", "PLUGIN")
+#: mjtWarnings of a bad position, velocity or acceleration (MuJoCo then resets the world), and of
+#: the arena running out of room for contacts or constraint rows
+_BAD_STATE = ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC")
+_ARENA_FULL = ("mjWARN_CONTACTFULL", "mjWARN_CNSTRFULL")
+
+
+def default_threads() -> int:
+    """This process's share of the cores it may run on (split between the processes of a torchrun
+    launch on one host)."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        cores = os.cpu_count() or 1
+    return max(1, cores // max(1, int(os.environ.get("LOCAL_WORLD_SIZE", "1"))))
+
+
+class MujocoCCore:
+    """The C MuJoCo advance of one SolverMuJoCo (see the module's text); made by ``attach``."""
+
+    def __init__(self, solver, threads: int | None = None) -> None:
+        import mujoco
+
+        if getattr(solver, "use_mujoco_cpu", False) or getattr(solver, "mjw_data", None) is None:
+            raise BuddyError("mujoco_c.attach needs a SolverMuJoCo on its mujoco_warp backend (use_mujoco_cpu=False)")
+        if solver.mjw_data.qpos.device.is_cuda:
+            raise BuddyError("mujoco_c.attach runs on the CPU; this solver is on " + str(solver.mjw_data.qpos.device))
+        if getattr(solver, "_use_speculative_contacts", False):
+            raise BuddyError("mujoco_c.attach does not support use_speculative_contacts")
+        if isinstance(getattr(solver, "_mujoco_warp_step", None), _Advance):
+            raise BuddyError("this solver already has a C MuJoCo core attached")
+        self._mujoco = mujoco
+        self.solver = solver
+        self.model = solver.mj_model
+        data = solver.mjw_data
+        self.num_worlds = int(data.nworld)
+        self.threads = max(1, min(int(threads or default_threads()), self.num_worlds))
+
+        # one world's mjSTATE_INTEGRATION vector: its components in bit order, each a slice
+        self.spec = int(mujoco.mjtState.mjSTATE_INTEGRATION)
+        self.state_size = mujoco.mj_stateSize(self.model, self.spec)
+        self._inputs: list[tuple[slice, np.ndarray]] = []  # (slice of the state, [W, size] view of mjw_data)
+        self._names: list[str] = []
+        self._outputs: list[tuple[slice, np.ndarray]] = []
+        offset = 0
+        for name in _FIELDS:
+            size = mujoco.mj_stateSize(self.model, int(getattr(mujoco.mjtState, "mjSTATE_" + name)))
+            if size == 0:
+                continue
+            field = getattr(data, _FIELDS[name], None)
+            if field is None:
+                raise BuddyError(f"mujoco_c: the model has MuJoCo state {name} ({size} values) that mujoco_warp's Data does not hold")
+            view = field.numpy().reshape(self.num_worlds, -1)  # zero-copy on the CPU
+            if view.shape[1] != size:
+                raise BuddyError(f"mujoco_c: MuJoCo state {name} has {size} values a world, mujoco_warp's {_FIELDS[name]} {view.shape[1]}")
+            part = (slice(offset, offset + size), view)
+            self._inputs.append(part)
+            self._names.append(name)
+            if name in _OUTPUTS:
+                self._outputs.append(part)
+            offset += size
+        if offset != self.state_size:
+            raise BuddyError(f"mujoco_c: mjSTATE_INTEGRATION has {self.state_size} values, its components {offset}")
+
+        self.state = np.zeros((self.num_worlds, self.state_size))
+        self.ncon = np.zeros(self.num_worlds, np.int64)  # contacts of each world's last step
+        self.nefc = np.zeros(self.num_worlds, np.int64)  # constraint rows of each world's last step
+        #: worlds whose state went bad in the last step: C MuJoCo resets such a world to the model's
+        #: qpos0 and warns; here its joint coordinates become NaN instead, as on mujoco_warp, so the
+        #: caller sees the divergence (InteractionEnv resets the world)
+        self.diverged = np.zeros(self.num_worlds, bool)
+        self.full = np.zeros(self.num_worlds, bool)  # worlds whose step ran out of MuJoCo's arena
+        self._qpos = next(part for (part, view), name in zip(self._inputs, self._names) if name == "QPOS")
+        self._datas = [mujoco.MjData(self.model) for _ in range(self.threads)]
+        bounds = np.linspace(0, self.num_worlds, self.threads + 1).round().astype(int)
+        self._chunks = [range(bounds[i], bounds[i + 1]) for i in range(self.threads)]
+        self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="mujoco_c") if self.threads > 1 else None
+        if self._pool is not None:
+            weakref.finalize(self, self._pool.shutdown, wait=False)
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------ stepping
+
+    def _step_chunk(self, index: int) -> None:
+        mj = self._mujoco
+        model, data, spec, state = self.model, self._datas[index], self.spec, self.state
+        ncon, nefc, diverged, full = self.ncon, self.nefc, self.diverged, self.full
+        # the warning counters of interest, zero before every world's step (a bad state makes MuJoCo
+        # reset the data, which also resets the counters, so only a count from zero is reliable)
+        bad = [data.warning[int(getattr(mj.mjtWarning, k))] for k in _BAD_STATE]
+        arena = [data.warning[int(getattr(mj.mjtWarning, k))] for k in _ARENA_FULL]
+        for counter in bad + arena:
+            counter.number = 0
+        for w in self._chunks[index]:
+            mj.mj_setState(model, data, state[w], spec)
+            mj.mj_step(model, data)
+            mj.mj_getState(model, data, state[w], spec)
+            ncon[w] = data.ncon
+            nefc[w] = data.nefc
+            if bad[0].number or bad[1].number or bad[2].number or arena[0].number or arena[1].number:
+                diverged[w] = bool(bad[0].number or bad[1].number or bad[2].number)
+                full[w] = bool(arena[0].number or arena[1].number)
+                for counter in bad + arena:
+                    counter.number = 0
+
+    def advance(self) -> None:
+        """One step of every world, from and back into the solver's ``mjw_data``."""
+        with self._lock:  # the state and the per-thread MjData are this core's alone
+            self.model.opt.timestep = float(self.solver.mjw_model.opt.timestep.numpy()[0])
+            state = self.state
+            self.diverged[:] = False
+            self.full[:] = False
+            for part, view in self._inputs:
+                state[:, part] = view
+            if self._pool is None:
+                self._step_chunk(0)
+            else:
+                for future in [self._pool.submit(self._step_chunk, i) for i in range(self.threads)]:
+                    future.result()
+            if self.diverged.any():
+                state[np.ix_(self.diverged, np.arange(self._qpos.start, self._qpos.stop))] = np.nan
+            for part, view in self._outputs:
+                view[...] = state[:, part]
+
+    def counts(self) -> dict:
+        """Contacts (all worlds) and constraint rows (the fullest world) of the last step, and the
+        worlds whose step ran out of MuJoCo's arena (C MuJoCo sizes contacts and rows per step
+        within it; the arena of the model's ``memory`` setting) or diverged."""
+        return {
+            "contacts": int(self.ncon.sum()),
+            "rows": int(self.nefc.max()),
+            "full_worlds": int(self.full.sum()),
+            "diverged_worlds": int(self.diverged.sum()),
+        }
+
+    def close(self) -> None:
+        """Stop the threads and give the solver its mujoco_warp advance back."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+        if isinstance(self.solver.__dict__.get("_mujoco_warp_step"), _Advance):
+            del self.solver.__dict__["_mujoco_warp_step"]
+
+
+class _Advance:
+    """The callable that stands in for ``solver._mujoco_warp_step``."""
+
+    def __init__(self, core: MujocoCCore) -> None:
+        self.core = core
+
+    def __call__(self) -> None:
+        self.core.advance()
+
+
+def attach(solver, threads: int | None = None) -> MujocoCCore:
+    """Make ``solver`` (a SolverMuJoCo on the CPU) advance its worlds in C MuJoCo on ``threads``
+    threads (default: this process's cores). Returns the core (``counts()``, ``close()``)."""
+    core = MujocoCCore(solver, threads)
+    solver._mujoco_warp_step = _Advance(core)  # an instance attribute: the class keeps its method
+    return core
+
+

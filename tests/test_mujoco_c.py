@@ -1,0 +1,122 @@
+"""buddy_warp.mujoco_c: C MuJoCo's step inside SolverMuJoCo against mujoco_warp's own step of the
+same batch, thread-count independence, per-world resets, divergence and the attach contract."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from buddy_warp import cpu_fastpath, mujoco_c
+from buddy_warp.errors import BuddyError
+
+DT = 1.0 / 120.0
+
+
+def batch(agents, worlds: int, physics: str, threads: int | None = None, sign: float = 1.0):
+    """A batch whose PD targets are off the neutral pose (every joint moves), one offset per world."""
+    from bench.sim import _newton_batch
+
+    model, solver, s0, s1, control, world = _newton_batch(agents, worlds, fastpath=False, physics=physics, threads=threads)
+    target = control.joint_target_q.numpy().reshape(worlds, -1)
+    pattern = 2 * (np.arange(target.shape[1]) % 2) - 1
+    target += sign * 0.05 * pattern * (1.0 + 0.5 * np.arange(worlds))[:, None]
+    control.joint_target_q.assign(target.reshape(-1))
+    return {"model": model, "solver": solver, "s": [s0, s1], "control": control, "world": world}
+
+
+def run(b, steps: int) -> None:
+    for _ in range(steps):
+        b["solver"].step(b["s"][0], b["s"][1], b["control"], None, DT)
+        b["s"].reverse()
+
+
+def joint_q(b) -> np.ndarray:
+    return b["s"][0].joint_q.numpy().reshape(b["world"].num_worlds, -1).copy()
+
+
+@pytest.mark.parametrize("agents", [("humanoid", "humanoid"), ("go2ar", "humanoid")])
+def test_c_step_matches_mujoco_warps_step_of_the_same_batch(agents):
+    finals, bodies = {}, {}
+    for physics in ("mujoco_warp", "mujoco_c"):
+        with cpu_fastpath.stock():
+            b = batch(agents, 3, physics)
+            run(b, 30)
+        finals[physics] = joint_q(b)
+        bodies[physics] = b["s"][0].body_q.numpy()
+    moved = np.abs(finals["mujoco_c"] - b["model"].joint_q.numpy().reshape(3, -1)).max()
+    assert moved > 0.01
+    np.testing.assert_allclose(finals["mujoco_c"], finals["mujoco_warp"], atol=1e-4)
+    np.testing.assert_allclose(bodies["mujoco_c"], bodies["mujoco_warp"], atol=1e-4)  # forward kinematics on the result
+
+
+def test_the_result_does_not_depend_on_the_threads():
+    finals = []
+    for threads in (1, 2, 3):
+        b = batch(("humanoid", "humanoid"), 5, "mujoco_c", threads)
+        assert b["solver"]._mujoco_warp_step.core.threads == threads
+        run(b, 12)
+        finals.append(joint_q(b))
+    np.testing.assert_array_equal(finals[1], finals[0])
+    np.testing.assert_array_equal(finals[2], finals[0])
+
+
+def test_a_reset_world_restarts_like_a_fresh_one():
+    import warp as wp
+
+    fresh = batch(("humanoid", "humanoid"), 2, "mujoco_c")
+    run(fresh, 8)
+    used = batch(("humanoid", "humanoid"), 2, "mujoco_c")
+    run(used, 8)
+    mask = wp.array([False, True, False], dtype=wp.bool)  # world 1 (and not the global world)
+    used["solver"].reset(used["s"][0], world_mask=mask)  # joint_q, joint_qd and the warm start of world 1
+    run(used, 8)
+    np.testing.assert_array_equal(joint_q(used)[1], joint_q(fresh)[1])
+    assert np.abs(joint_q(used)[0] - joint_q(fresh)[0]).max() > 1e-3  # world 0 went on
+
+
+def test_a_diverged_world_comes_back_as_nan_and_the_others_are_untouched():
+    clean = batch(("humanoid", "humanoid"), 3, "mujoco_c")
+    run(clean, 4)
+    b = batch(("humanoid", "humanoid"), 3, "mujoco_c")
+    run(b, 3)
+    q = b["s"][0].joint_q.numpy().reshape(3, -1)
+    q[1, 9] = np.nan  # C MuJoCo would silently reset this world to the model's qpos0
+    b["s"][0].joint_q.assign(q.reshape(-1))
+    run(b, 1)
+    core = b["solver"]._mujoco_warp_step.core
+    assert core.counts()["diverged_worlds"] == 1 and core.diverged[1]
+    after = joint_q(b)
+    assert np.isnan(after[1]).any()
+    np.testing.assert_array_equal(after[[0, 2]], joint_q(clean)[[0, 2]])
+
+
+def test_counts_are_the_contacts_and_rows_of_each_world():
+    import mujoco
+
+    b = batch(("stretch", "stretch"), 2, "mujoco_c")
+    run(b, 4)
+    core = b["solver"]._mujoco_warp_step.core
+    # an independent count: the solver's model stepped from world 0's last input state
+    data = mujoco.MjData(core.model)
+    mujoco.mj_setState(core.model, data, core.state[0], core.spec)
+    mujoco.mj_forward(core.model, data)
+    assert core.ncon[0] == data.ncon > 0 and core.nefc[0] == data.nefc > 0
+    counts = core.counts()
+    assert counts["contacts"] == int(core.ncon.sum()) and counts["rows"] == int(core.nefc.max())
+    assert counts["full_worlds"] == 0 and counts["diverged_worlds"] == 0
+
+
+def test_attach_contract():
+    import newton
+
+    b = batch(("stretch", "stretch"), 2, "mujoco_c")
+    solver = b["solver"]
+    with pytest.raises(BuddyError, match="already"):
+        mujoco_c.attach(solver)
+    solver._mujoco_warp_step.core.close()
+    assert "_mujoco_warp_step" not in solver.__dict__  # back to mujoco_warp's own step
+    run(b, 2)  # and it still steps
+    cpu_solver = newton.solvers.SolverMuJoCo(b["model"], use_mujoco_cpu=True, separate_worlds=True)
+    with pytest.raises(BuddyError, match="mujoco_warp backend"):
+        mujoco_c.attach(cpu_solver)
+    assert mujoco_c.default_threads() >= 1
