@@ -212,6 +212,7 @@ class MujocoCCore:
             self._pool = None
         if isinstance(self.solver.__dict__.get("_mujoco_warp_step"), _Advance):
             del self.solver.__dict__["_mujoco_warp_step"]
+            self.solver.__dict__.pop("notify_model_changed", None)
 
 
 class _Advance:
@@ -224,11 +225,20 @@ class _Advance:
         self.core.advance()
 
 
+def _model_changes_refused(flags) -> None:
+    raise BuddyError(
+        "mujoco_c steps every world with the solver's one compiled template model, so it cannot take "
+        "model changes (notify_model_changed); use physics mujoco_warp for per-world model properties"
+    )
+
+
 def attach(solver, threads: int | None = None) -> MujocoCCore:
     """Make ``solver`` (a SolverMuJoCo on the CPU) advance its worlds in C MuJoCo on ``threads``
-    threads (default: this process's cores). Returns the core (``counts()``, ``close()``)."""
+    threads (default: this process's cores). Returns the core (``counts()``, ``close()``). Model
+    changes after this (``notify_model_changed``) are refused: every world steps the template model."""
     core = MujocoCCore(solver, threads)
-    solver._mujoco_warp_step = _Advance(core)  # an instance attribute: the class keeps its method
+    solver._mujoco_warp_step = _Advance(core)  # instance attributes: the class keeps its methods
+    solver.notify_model_changed = _model_changes_refused
     return core
 
 

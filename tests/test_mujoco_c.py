@@ -113,8 +113,11 @@ def test_attach_contract():
     solver = b["solver"]
     with pytest.raises(BuddyError, match="already"):
         mujoco_c.attach(solver)
+    with pytest.raises(BuddyError, match="template model"):
+        solver.notify_model_changed(newton.ModelFlags.BODY_INERTIAL_PROPERTIES)
     solver._mujoco_warp_step.core.close()
     assert "_mujoco_warp_step" not in solver.__dict__  # back to mujoco_warp's own step
+    assert "notify_model_changed" not in solver.__dict__
     run(b, 2)  # and it still steps
     cpu_solver = newton.solvers.SolverMuJoCo(b["model"], use_mujoco_cpu=True, separate_worlds=True)
     with pytest.raises(BuddyError, match="mujoco_warp backend"):
