@@ -112,7 +112,6 @@ class MujocoCCore:
         self.spec = int(mujoco.mjtState.mjSTATE_INTEGRATION)
         self.state_size = mujoco.mj_stateSize(self.model, self.spec)
         self._inputs: list[tuple[slice, np.ndarray]] = []  # (slice of the state, [W, size] view of mjw_data)
-        self._names: list[str] = []
         self._outputs: list[tuple[slice, np.ndarray]] = []
         offset = 0
         for name in _FIELDS:
@@ -127,7 +126,8 @@ class MujocoCCore:
                 raise BuddyError(f"mujoco_c: MuJoCo state {name} has {size} values a world, mujoco_warp's {_FIELDS[name]} {view.shape[1]}")
             part = (slice(offset, offset + size), view)
             self._inputs.append(part)
-            self._names.append(name)
+            if name == "QPOS":
+                self._qpos = part[0]
             if name in _OUTPUTS:
                 self._outputs.append(part)
             offset += size
@@ -142,7 +142,6 @@ class MujocoCCore:
         #: caller sees the divergence (InteractionEnv resets the world)
         self.diverged = np.zeros(self.num_worlds, bool)
         self.full = np.zeros(self.num_worlds, bool)  # worlds whose step ran out of MuJoCo's arena
-        self._qpos = next(part for (part, view), name in zip(self._inputs, self._names) if name == "QPOS")
         self._datas = [mujoco.MjData(self.model) for _ in range(self.threads)]
         bounds = np.linspace(0, self.num_worlds, self.threads + 1).round().astype(int)
         self._chunks = [range(bounds[i], bounds[i + 1]) for i in range(self.threads)]
@@ -190,7 +189,7 @@ class MujocoCCore:
                 for future in [self._pool.submit(self._step_chunk, i) for i in range(self.threads)]:
                     future.result()
             if self.diverged.any():
-                state[np.ix_(self.diverged, np.arange(self._qpos.start, self._qpos.stop))] = np.nan
+                state[self.diverged, self._qpos] = np.nan
             for part, view in self._outputs:
                 view[...] = state[:, part]
 
