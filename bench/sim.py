@@ -7,10 +7,11 @@ thread and with every core. Newton runs on ``--device`` (cpu, or cuda through a 
 two steps) with ``--physics``: "mujoco_c" (the CPU default: ``buddy_warp.mujoco_c``, SolverMuJoCo's
 conversions around C MuJoCo's step of each world, on every core) or "mujoco_warp" (mujoco_warp's
 kernels; the GPU default; on a CPU with ``buddy_warp.cpu_fastpath`` unless ``--stock``). A full run
-on the CPU with mujoco_c also times mujoco_warp, for comparison. C MuJoCo always runs on the CPU. ``--solver-options`` (JSON) changes the solver on both
-sides alike (same model, same dt, same solver settings), so the ratio compares like with like.
-Also measured: the full environment step (reward and observations included), Newton half-batches in
-two threads and in ``--processes`` processes (CPU only), the PD tracking error after ``--seconds``
+on the CPU with mujoco_c also times mujoco_warp, for comparison. C MuJoCo always runs on the CPU.
+``--solver-options`` (JSON) changes the solver on both sides alike (same model, same dt, same
+solver settings), so the ratio compares like with like. Also measured: the full environment step
+(reward and observations included), Newton half-batches in two threads (mujoco_warp) and in
+``--processes`` processes (CPU only), the PD tracking error after ``--seconds``
 (against the targets, and against C MuJoCo from the same start), and where Newton's step spends its
 time (per-kernel wall time and launches per step, CPU only).
 
@@ -42,7 +43,7 @@ import torch
 from buddy_warp.atomic import write_text_atomic
 from buddy_warp.embodiments import EMBODIMENT_NAMES, Embodiment, get_embodiment
 from buddy_warp.errors import BuddyError, report_errors
-from buddy_warp.mujoco_c import PHYSICS, resolve_physics
+from buddy_warp.mujoco_c import PHYSICS, default_threads, resolve_physics
 from buddy_warp.world import pair_solver_options
 
 SIM_DT = 1.0 / 120.0
@@ -474,8 +475,6 @@ def measure(
     """One row: Newton (on ``device``, with ``physics``) and C MuJoCo (CPU) on ``worlds`` worlds for
     ``seconds`` of simulated time, both with the solver ``options`` (on top of
     ``pair_solver_options``); mujoco_warp with ``buddy_warp.cpu_fastpath`` unless ``fastpath`` is False."""
-    from buddy_warp.mujoco_c import default_threads
-
     options = dict(options or {})
     physics = resolve_physics(physics, device)
     steps = 2 * max(1, int(round(seconds / SIM_DT / 2)))  # whole pairs of steps (PairStepper)

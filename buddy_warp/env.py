@@ -204,7 +204,7 @@ class InteractionEnv:
         newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state_0)
         options = pair_solver_options(self.embodiments, solver_options)
         self._on_cpu = not wp.get_device(self.device).is_cuda
-        self.physics = physics = mujoco_c.resolve_physics(physics, "cpu" if self._on_cpu else self.device)
+        self.physics = physics = mujoco_c.resolve_physics(physics, self.device)
         self.cpu_fastpath = physics == "mujoco_warp" and self._on_cpu and cpu_fastpath_module.use(cpu_fastpath)
         self.solver = newton.solvers.SolverMuJoCo(self.model, **options)
         self.physics_core = mujoco_c.attach(self.solver, physics_threads) if physics == "mujoco_c" else None

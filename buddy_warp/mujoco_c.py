@@ -168,9 +168,10 @@ class MujocoCCore:
             mj.mj_getState(model, data, state[w], spec)
             ncon[w] = data.ncon
             nefc[w] = data.nefc
-            if bad[0].number or bad[1].number or bad[2].number or arena[0].number or arena[1].number:
-                diverged[w] = bool(bad[0].number or bad[1].number or bad[2].number)
-                full[w] = bool(arena[0].number or arena[1].number)
+            went_bad = bool(bad[0].number or bad[1].number or bad[2].number)
+            ran_out = bool(arena[0].number or arena[1].number)
+            if went_bad or ran_out:
+                diverged[w], full[w] = went_bad, ran_out
                 for counter in bad + arena:
                     counter.number = 0
 

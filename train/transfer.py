@@ -32,7 +32,7 @@ import torch
 from buddy_warp.atomic import write_text_atomic
 from buddy_warp.eig import EmbeddedGraph, load_eig
 from buddy_warp.errors import BuddyError, report_errors
-from buddy_warp.mujoco_c import PHYSICS, resolve_physics
+from buddy_warp.mujoco_c import PHYSICS, default_threads, resolve_physics
 from buddy_warp.rl import HierarchicalActorCritic, OnPolicyRunner, PolicyConfig, PPOConfig, RunnerConfig
 from buddy_warp.rl.runner import CHECKPOINT_NAME, rank, world_size
 from buddy_warp.rl.shaping import ShapedInteractionReward
@@ -140,8 +140,6 @@ def torch_threads(physics: str) -> int:
     """Torch threads of a training process: with mujoco_c, this process's share of the cores (the
     physics and the PPO update take turns, and the update runs 1.4x faster on two cores); with
     mujoco_warp one (Warp runs a CPU kernel on one thread; a second torch thread only contends)."""
-    from buddy_warp.mujoco_c import default_threads
-
     return default_threads() if physics == "mujoco_c" else 1
 
 
