@@ -6,12 +6,12 @@ advances it (``_mujoco_warp_step``), and moves the result back (``_update_newton
 coordinates, then forward kinematics into ``state.body_q``). Its own C MuJoCo mode
 (``use_mujoco_cpu=True``) simulates only the template world. ``attach`` keeps the solver and all
 its conversions and replaces only the advance: each world's MuJoCo state is read from the solver's
-``mjw_data`` (a zero-copy view on the CPU), stepped by ``mujoco.mj_step`` on the solver's own
-compiled ``mj_model``, and written back. The worlds are split over threads, each with one
-``MjData`` into which a world's whole integration state is set before its step (``mj_setState``
-with ``mjSTATE_INTEGRATION``: everything ``mj_step`` depends on, warm start included), so the
-memory does not grow with the batch. ``mj_step`` releases Python's GIL, so the threads run on
-separate cores in one process.
+``mjw_data`` (a zero-copy view on the CPU), stepped by ``mj_step`` on the solver's own compiled
+``mj_model``, and written back. The stepping is MuJoCo's own batch (``mujoco.batch.Batch``): a C++
+loop over the worlds on a pool of native threads, each with one ``MjData`` into which a world's
+whole integration state is loaded before its step (``mjSTATE_INTEGRATION``: everything ``mj_step``
+depends on, warm start included), so the memory does not grow with the batch, and the result is
+bit-identical at any thread count.
 
 Why: on a CPU, Warp runs each kernel on one thread and mujoco_warp's step is ~150 GPU-shaped
 launches; C MuJoCo on the same model is several times faster (``bench.sim`` measures both). The
@@ -28,8 +28,6 @@ from __future__ import annotations
 
 import os
 import threading
-import weakref
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -92,6 +90,7 @@ class MujocoCCore:
 
     def __init__(self, solver, threads: int | None = None) -> None:
         import mujoco
+        from mujoco import batch as mujoco_batch
 
         if getattr(solver, "use_mujoco_cpu", False) or getattr(solver, "mjw_data", None) is None:
             raise BuddyError("mujoco_c.attach needs a SolverMuJoCo on its mujoco_warp backend (use_mujoco_cpu=False)")
@@ -101,7 +100,7 @@ class MujocoCCore:
             raise BuddyError("mujoco_c.attach does not support use_speculative_contacts")
         if isinstance(getattr(solver, "_mujoco_warp_step", None), _Advance):
             raise BuddyError("this solver already has a C MuJoCo core attached")
-        self._mujoco = mujoco
+        self._mujoco_batch = mujoco_batch
         self.solver = solver
         self.model = solver.mj_model
         data = solver.mjw_data
@@ -134,61 +133,50 @@ class MujocoCCore:
         if offset != self.state_size:
             raise BuddyError(f"mujoco_c: mjSTATE_INTEGRATION has {self.state_size} values, its components {offset}")
 
-        self.state = np.zeros((self.num_worlds, self.state_size))
-        self.ncon = np.zeros(self.num_worlds, np.int64)  # contacts of each world's last step
-        self.nefc = np.zeros(self.num_worlds, np.int64)  # constraint rows of each world's last step
+        self._batch = mujoco_batch.Batch(self.model, self.num_worlds, self.threads)  # a copy of the model
+        if self._batch.nstate != self.state_size:
+            raise BuddyError(f"mujoco_c: MuJoCo's batch holds {self._batch.nstate} state values a world, mjSTATE_INTEGRATION {self.state_size}")
+        self.state = self._batch.state  # [W, state_size], live: each world's row, loaded before its step and saved after it
+        self.ncon = self._batch.bind("ncon")  # contacts of each world's last step (read-only, live)
+        self.nefc = self._batch.bind("nefc")  # constraint rows of each world's last step
+        self._timestep = np.full(self.num_worlds, self.model.opt.timestep)  # the batch's, per world
+        # each world's warning counters [W, mjNWARNING, (lastinfo, number)], live and writable; those
+        # of interest are zeroed before every step (a bad state makes MuJoCo reset the world, its
+        # counters included, so only a count from zero is reliable)
+        self._warnings = self._batch.warning
+        self._bad = [int(getattr(mujoco.mjtWarning, k)) for k in _BAD_STATE]
+        self._arena = [int(getattr(mujoco.mjtWarning, k)) for k in _ARENA_FULL]
+        self._watched = self._bad + self._arena
         #: worlds whose state went bad in the last step: C MuJoCo resets such a world to the model's
         #: qpos0 and warns; here its joint coordinates become NaN instead, as on mujoco_warp, so the
         #: caller sees the divergence (InteractionEnv resets the world)
         self.diverged = np.zeros(self.num_worlds, bool)
         self.full = np.zeros(self.num_worlds, bool)  # worlds whose step ran out of MuJoCo's arena
-        self._datas = [mujoco.MjData(self.model) for _ in range(self.threads)]
-        bounds = np.linspace(0, self.num_worlds, self.threads + 1).round().astype(int)
-        self._chunks = [range(bounds[i], bounds[i + 1]) for i in range(self.threads)]
-        self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="mujoco_c") if self.threads > 1 else None
-        if self._pool is not None:
-            weakref.finalize(self, self._pool.shutdown, wait=False)
         self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ stepping
 
-    def _step_chunk(self, index: int) -> None:
-        mj = self._mujoco
-        model, data, spec, state = self.model, self._datas[index], self.spec, self.state
-        ncon, nefc, diverged, full = self.ncon, self.nefc, self.diverged, self.full
-        # the warning counters of interest, zero before every world's step (a bad state makes MuJoCo
-        # reset the data, which also resets the counters, so only a count from zero is reliable)
-        bad = [data.warning[int(getattr(mj.mjtWarning, k))] for k in _BAD_STATE]
-        arena = [data.warning[int(getattr(mj.mjtWarning, k))] for k in _ARENA_FULL]
-        for counter in bad + arena:
-            counter.number = 0
-        for w in self._chunks[index]:
-            mj.mj_setState(model, data, state[w], spec)
-            mj.mj_step(model, data)
-            mj.mj_getState(model, data, state[w], spec)
-            ncon[w] = data.ncon
-            nefc[w] = data.nefc
-            went_bad = bool(bad[0].number or bad[1].number or bad[2].number)
-            ran_out = bool(arena[0].number or arena[1].number)
-            if went_bad or ran_out:
-                diverged[w], full[w] = went_bad, ran_out
-                for counter in bad + arena:
-                    counter.number = 0
+    def _sync_timestep(self) -> None:
+        """The solver's timestep (SolverMuJoCo sets it on ``mjw_model`` from ``step``'s dt), per world."""
+        timestep = np.broadcast_to(self.solver.mjw_model.opt.timestep.numpy(), (self.num_worlds,))
+        if not np.array_equal(timestep, self._timestep):
+            self._batch.expand("opt.timestep")[:] = timestep
+            self._timestep = timestep.copy()
 
     def advance(self) -> None:
         """One step of every world, from and back into the solver's ``mjw_data``."""
-        with self._lock:  # the state and the per-thread MjData are this core's alone
-            self.model.opt.timestep = float(self.solver.mjw_model.opt.timestep.numpy()[0])
-            state = self.state
-            self.diverged[:] = False
-            self.full[:] = False
+        with self._lock:  # the state rows are this core's alone
+            self._sync_timestep()
+            state, warnings = self.state, self._warnings
             for part, view in self._inputs:
                 state[:, part] = view
-            if self._pool is None:
-                self._step_chunk(0)
-            else:
-                for future in [self._pool.submit(self._step_chunk, i) for i in range(self.threads)]:
-                    future.result()
+            warnings[:, self._watched, 1] = 0
+            try:
+                self._batch.step()
+            except self._mujoco_batch.SimulationError as e:
+                raise BuddyError(f"mujoco_c: C MuJoCo failed in world(s) {e.ids.tolist()[:5]}: {e}") from None
+            np.any(warnings[:, self._bad, 1], axis=1, out=self.diverged)
+            np.any(warnings[:, self._arena, 1], axis=1, out=self.full)
             if self.diverged.any():
                 state[self.diverged, self._qpos] = np.nan
             for part, view in self._outputs:
@@ -206,10 +194,7 @@ class MujocoCCore:
         }
 
     def close(self) -> None:
-        """Stop the threads and give the solver its mujoco_warp advance back."""
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        """Give the solver its mujoco_warp advance back (the batch and its threads go with this core)."""
         if isinstance(self.solver.__dict__.get("_mujoco_warp_step"), _Advance):
             del self.solver.__dict__["_mujoco_warp_step"]
             self.solver.__dict__.pop("notify_model_changed", None)

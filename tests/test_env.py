@@ -337,3 +337,18 @@ def test_c_physics_reports_what_mujoco_warp_counts(capsys):
 def test_physics_choice_is_checked():
     with pytest.raises(BuddyError, match="physics 'bullet'"):
         InteractionEnv(("stretch", "stretch"), facing_pair_graph(), 1, "cpu", physics="bullet")
+
+
+def test_env_benchmark_writes_its_rows(tmp_path, capsys):
+    import json
+
+    from bench import env as bench_env
+
+    out = tmp_path / "env.json"
+    assert bench_env.main(["--agents", "stretch,stretch", "--worlds", "2", "--steps", "2", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["agents"], r["worlds"], r["physics"]) for r in rows] == [(["stretch", "stretch"], 2, "mujoco_c")]
+    assert rows[0]["world_sim_steps_per_s"] == pytest.approx(2 * rows[0]["policy_steps_per_s"])
+    with pytest.raises(SystemExit) as stop:
+        bench_env.main(["--agents", "stretch,dog"])
+    assert stop.value.code == 2 and "unknown embodiment 'dog'" in capsys.readouterr().err

@@ -24,9 +24,9 @@ def batch(agents, worlds: int, physics: str, threads: int | None = None, sign: f
     return {"model": model, "solver": solver, "s": [s0, s1], "control": control, "world": world}
 
 
-def run(b, steps: int) -> None:
+def run(b, steps: int, dt: float = DT) -> None:
     for _ in range(steps):
-        b["solver"].step(b["s"][0], b["s"][1], b["control"], None, DT)
+        b["solver"].step(b["s"][0], b["s"][1], b["control"], None, dt)
         b["s"].reverse()
 
 
@@ -47,6 +47,20 @@ def test_c_step_matches_mujoco_warps_step_of_the_same_batch(agents):
     assert moved > 0.01
     np.testing.assert_allclose(finals["mujoco_c"], finals["mujoco_warp"], atol=1e-4)
     np.testing.assert_allclose(bodies["mujoco_c"], bodies["mujoco_warp"], atol=1e-4)  # forward kinematics on the result
+
+
+def test_the_step_takes_the_solvers_timestep():
+    finals = {}
+    for physics in ("mujoco_warp", "mujoco_c"):
+        with cpu_fastpath.stock():
+            b = batch(("stretch", "humanoid"), 2, physics)
+            run(b, 6)
+            run(b, 6, DT / 3)  # SolverMuJoCo sets the new dt on its model; the C batch must follow
+        finals[physics] = joint_q(b)
+    steady = batch(("stretch", "humanoid"), 2, "mujoco_c")
+    run(steady, 12)
+    assert np.abs(finals["mujoco_c"] - joint_q(steady)).max() > 1e-3  # the smaller steps did change the result
+    np.testing.assert_allclose(finals["mujoco_c"], finals["mujoco_warp"], atol=1e-4)
 
 
 def test_the_result_does_not_depend_on_the_threads():
@@ -96,7 +110,7 @@ def test_counts_are_the_contacts_and_rows_of_each_world():
     b = batch(("stretch", "stretch"), 2, "mujoco_c")
     run(b, 4)
     core = b["solver"]._mujoco_warp_step.core
-    # an independent count: the solver's model stepped from world 0's last input state
+    # an independent count: the solver's model at world 0's state (standing: the contacts of its last step)
     data = mujoco.MjData(core.model)
     mujoco.mj_setState(core.model, data, core.state[0], core.spec)
     mujoco.mj_forward(core.model, data)

@@ -1,0 +1,95 @@
+"""Policy steps/s of the whole environment step (physics, EIG reward, observations, resets).
+
+    python -m bench.env --device cuda --agents humanoid,humanoid stretch,stretch --worlds 64 1024 4096 --json FILE
+
+Each pair runs ``InteractionEnv.step`` with zero actions on the circling scene, imitating a fixed
+four-edge graph (the root edge, both wrists, the head): 5 warm-up steps, then ``--steps`` timed
+policy steps (each ``decimation`` sim steps). A size that fails (out of memory, say) is reported as
+an error row and the others still run. ``bench.sim`` times the bare physics batch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from bench.sim import parse_agents
+from buddy_warp.atomic import write_text_atomic
+from buddy_warp.errors import BuddyError, report_errors
+
+
+def four_edge_graph():
+    """The circling clip with the root edge, both wrists and the head as its edges in every frame."""
+    import scenes
+    from buddy_warp import skeleton
+    from buddy_warp.eig import EmbeddedGraph
+
+    clip = scenes.generate("circling", 0)
+    j = skeleton.JOINT_INDEX
+    edges = np.array([(0, 0), (j["r_wrist"], j["r_wrist"]), (j["l_wrist"], j["l_wrist"]), (j["head"], j["head"])], np.int32)
+    return EmbeddedGraph.from_edges(clip, np.broadcast_to(edges, (clip.num_frames, 4, 2)).copy())
+
+
+def env_rate(agents: tuple[str, str], eig, worlds: int, steps: int, device: str) -> dict:
+    import torch
+    import warp as wp
+
+    from buddy_warp.env import InteractionEnv
+
+    env = InteractionEnv(agents=agents, eig=eig, num_worlds=worlds, device=device)
+    env.reset()
+    zero = [torch.zeros(worlds, n, device=device) for n in env.action_dims]
+    for _ in range(5):
+        env.step(zero)
+    wp.synchronize()
+    start = time.perf_counter()
+    for _ in range(steps):
+        env.step(zero)
+    wp.synchronize()
+    elapsed = time.perf_counter() - start
+    return {
+        "policy_steps_per_s": worlds * steps / elapsed,
+        "world_sim_steps_per_s": worlds * steps * env.decimation / elapsed,
+        "physics": env.physics,
+    }
+
+
+@report_errors
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench.env", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--agents", nargs="+", default=["humanoid,humanoid", "stretch,stretch"], help="pairs 'A,B'")
+    parser.add_argument("--worlds", nargs="+", type=int, default=[64, 1024], help="batch sizes")
+    parser.add_argument("--steps", type=int, default=60, help="timed policy steps per size")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda")
+    parser.add_argument("--json", help="write the rows to this file")
+    args = parser.parse_args(argv)
+    pairs = [parse_agents(a) for a in args.agents]
+    if any(n < 1 for n in args.worlds) or args.steps < 1:
+        raise BuddyError("--worlds and --steps must be positive")
+    import warp as wp
+
+    wp.config.quiet = True
+    eig = four_edge_graph()
+    rows = []
+    print(f"{'agents':<22} {'N':>6} {'policy steps/s':>15} {'sim world-steps/s':>18}")
+    for agents in pairs:
+        for n in args.worlds:
+            row = {"agents": list(agents), "worlds": n, "device": args.device}
+            try:
+                row.update(env_rate(agents, eig, n, args.steps, args.device))
+                print(f"{','.join(agents):<22} {n:>6} {row['policy_steps_per_s']:>15.0f} {row['world_sim_steps_per_s']:>18.0f}", flush=True)
+            except (RuntimeError, MemoryError) as e:  # one size failing leaves the others
+                row["error"] = f"{type(e).__name__}: {e}"[:500]
+                print(f"{','.join(agents):<22} {n:>6} failed: {row['error']}", flush=True)
+            rows.append(row)
+    if args.json:
+        write_text_atomic(args.json, json.dumps({"device": args.device, "steps": args.steps, "rows": rows}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
