@@ -174,7 +174,7 @@ class MujocoCCore:
             try:
                 self._batch.step()
             except self._mujoco_batch.SimulationError as e:
-                raise BuddyError(f"mujoco_c: C MuJoCo failed in world(s) {e.ids.tolist()[:5]}: {e}") from None
+                raise BuddyError(f"mujoco_c: {e}") from None
             np.any(warnings[:, self._bad, 1], axis=1, out=self.diverged)
             np.any(warnings[:, self._arena, 1], axis=1, out=self.full)
             if self.diverged.any():
