@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from bench.sim import parse_agents
+from bench.sim import parse_agents, time_env_steps
 from buddy_warp.atomic import write_text_atomic
 from buddy_warp.errors import BuddyError, report_errors
 
@@ -35,22 +35,11 @@ def four_edge_graph():
 
 
 def env_rate(agents: tuple[str, str], eig, worlds: int, steps: int, device: str) -> dict:
-    import torch
-    import warp as wp
-
     from buddy_warp.env import InteractionEnv
 
     env = InteractionEnv(agents=agents, eig=eig, num_worlds=worlds, device=device)
     env.reset()
-    zero = [torch.zeros(worlds, n, device=device) for n in env.action_dims]
-    for _ in range(5):
-        env.step(zero)
-    wp.synchronize()
-    start = time.perf_counter()
-    for _ in range(steps):
-        env.step(zero)
-    wp.synchronize()
-    elapsed = time.perf_counter() - start
+    elapsed = time_env_steps(env, 5, steps)
     return {
         "policy_steps_per_s": worlds * steps / elapsed,
         "world_sim_steps_per_s": worlds * steps * env.decimation / elapsed,

@@ -168,13 +168,27 @@ def _stand_graph():
     return EmbeddedGraph.from_edges(clip, np.broadcast_to(edges, (frames, 4, 2)).copy())
 
 
+def time_env_steps(env, warmup: int, steps: int) -> float:
+    """Seconds that ``steps`` zero-action policy steps of ``env`` take after ``warmup`` untimed ones
+    (the device synchronised before and after)."""
+    import warp as wp
+
+    zero = [torch.zeros(env.num_worlds, n, device=env.device) for n in env.action_dims]
+    for _ in range(warmup):
+        env.step(zero)
+    wp.synchronize()
+    start = time.perf_counter()
+    for _ in range(steps):
+        env.step(zero)
+    wp.synchronize()
+    return time.perf_counter() - start
+
+
 def env_rate(
     agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None, fastpath: bool = True,
     physics: str = "mujoco_warp",
 ) -> dict:
     """Sim world-steps/s of ``InteractionEnv.step`` (physics, reward, observations, resets)."""
-    import warp as wp
-
     from buddy_warp.env import InteractionEnv
 
     env = InteractionEnv(
@@ -182,16 +196,8 @@ def env_rate(
         physics=physics,
     )
     env.reset()
-    zero = [torch.zeros(worlds, n, device=device) for n in env.action_dims]
-    for _ in range(2):
-        env.step(zero)
     policy_steps = max(1, steps // env.decimation)
-    wp.synchronize()
-    start = time.perf_counter()
-    for _ in range(policy_steps):
-        env.step(zero)
-    wp.synchronize()
-    elapsed = time.perf_counter() - start
+    elapsed = time_env_steps(env, 2, policy_steps)
     return {"world_steps_per_s": worlds * policy_steps * env.decimation / elapsed, "policy_steps_per_s": worlds * policy_steps / elapsed}
 
 
