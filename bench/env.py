@@ -13,13 +13,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 
 import numpy as np
 
-from bench.sim import parse_agents, time_env_steps
+from bench.sim import DEFAULT_PAIR, time_env_steps
 from buddy_warp.atomic import write_text_atomic
 from buddy_warp.errors import BuddyError, report_errors
+from buddy_warp.pipeline import parse_agents
 
 
 def four_edge_graph():
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
     parser.add_argument("--json", help="write the rows to this file")
     args = parser.parse_args(argv)
-    pairs = [parse_agents(a) for a in args.agents]
+    pairs = [parse_agents(a, DEFAULT_PAIR) for a in args.agents]
     if any(n < 1 for n in args.worlds) or args.steps < 1:
         raise BuddyError("--worlds and --steps must be positive")
     import warp as wp

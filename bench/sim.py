@@ -6,12 +6,12 @@ pair composed into one C MuJoCo model (``mujoco.MjSpec.attach``) stepped by ``mu
 thread and with every core. Newton runs on ``--device`` (cpu, or cuda through a captured CUDA graph of
 two steps) with ``--physics``: "mujoco_c" (the CPU default: ``buddy_warp.mujoco_c``, SolverMuJoCo's
 conversions around C MuJoCo's step of each world, on every core) or "mujoco_warp" (mujoco_warp's
-kernels; the GPU default; on a CPU with ``buddy_warp.cpu_fastpath`` unless ``--stock``). A full run
-on the CPU with mujoco_c also times mujoco_warp, for comparison. C MuJoCo always runs on the CPU.
+kernels; the GPU default). A full run on the CPU with mujoco_c also times mujoco_warp, for
+comparison. C MuJoCo always runs on the CPU.
 ``--solver-options`` (JSON) changes the solver on both sides alike (same model, same dt, same
 solver settings), so the ratio compares like with like. Also measured: the full environment step
-(reward and observations included), Newton half-batches in two threads (mujoco_warp) and in
-``--processes`` processes (CPU only), the PD tracking error after ``--seconds``
+(reward and observations included), Newton split over ``--processes`` processes (CPU only), the PD
+tracking error after ``--seconds``
 (against the targets, and against C MuJoCo from the same start), and where Newton's step spends its
 time (per-kernel wall time and launches per step, CPU only).
 
@@ -27,14 +27,12 @@ from __future__ import annotations
 
 import argparse
 import collections
-import inspect
 import itertools
 import json
 import multiprocessing as mp
 import os
 import queue as queue_module
 import sys
-import threading
 import time
 
 import numpy as np
@@ -44,7 +42,10 @@ from buddy_warp.atomic import write_text_atomic
 from buddy_warp.embodiments import EMBODIMENT_NAMES, Embodiment, get_embodiment
 from buddy_warp.errors import BuddyError, report_errors
 from buddy_warp.mujoco_c import PHYSICS, default_threads, resolve_physics
-from buddy_warp.world import pair_solver_options
+from buddy_warp.pipeline import parse_agents
+from buddy_warp.world import WorldBatch, build_world_batch, check_solver_options, pair_solver_options
+
+DEFAULT_PAIR = ("humanoid", "humanoid")
 
 SIM_DT = 1.0 / 120.0
 SWEEP_WORLDS = (1, 4, 16, 64, 256, 1024, 4096)
@@ -59,29 +60,12 @@ _MJ_ENUMS = {
 _MJ_OPTIONS = ("solver", "cone", "integrator", "jacobian", "iterations", "ls_iterations", "tolerance", "ls_tolerance", "impratio")
 
 
-def _newton_batch(
-    agents: tuple[str, str], worlds: int, device: str = "cpu", options: dict | None = None, fastpath: bool = True,
+def world_batch(
+    agents: tuple[str, str], worlds: int, device: str = "cpu", options: dict | None = None,
     physics: str = "mujoco_warp", threads: int | None = None,
-):
-    """(model, solver, state_0, state_1, control, world) of ``worlds`` worlds at the neutral pose;
-    ``physics`` mujoco_c: advanced in C MuJoCo on ``threads`` threads (default: every core);
-    mujoco_warp: with ``buddy_warp.cpu_fastpath`` if ``fastpath`` (CPU only), else its own kernels."""
-    import newton
-
-    from buddy_warp import cpu_fastpath, mujoco_c
-    from buddy_warp.world import build_pair_world
-
-    cpu_fastpath.use(fastpath and physics == "mujoco_warp")
-
-    embodiments = (get_embodiment(agents[0]), get_embodiment(agents[1]))
-    world = build_pair_world(embodiments, worlds, device)
-    model = world.model
-    s0, s1, control = model.state(), model.state(), model.control()
-    newton.eval_fk(model, model.joint_q, model.joint_qd, s0)
-    solver = newton.solvers.SolverMuJoCo(model, **pair_solver_options(embodiments, options))
-    if physics == "mujoco_c":
-        mujoco_c.attach(solver, threads)
-    return model, solver, s0, s1, control, world
+) -> WorldBatch:
+    """``build_world_batch`` of the pair named by ``agents`` (at the neutral pose)."""
+    return build_world_batch((get_embodiment(agents[0]), get_embodiment(agents[1])), worlds, device, physics, options, threads)
 
 
 class PairStepper:
@@ -122,14 +106,15 @@ class PairStepper:
 
 
 def newton_rate(
-    agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None, fastpath: bool = True,
+    agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None,
     physics: str = "mujoco_warp", threads: int | None = None,
 ) -> dict:
     """World-steps/s of the bare Newton batch, and the hinge tracking error after ``steps`` (even)."""
     import warp as wp
 
-    _, solver, s0, s1, control, world = _newton_batch(agents, worlds, device, options, fastpath, physics, threads)
-    stepper = PairStepper(solver, s0, s1, control, device)
+    batch = world_batch(agents, worlds, device, options, physics, threads)
+    s0, control, world = batch.state_0, batch.control, batch.world
+    stepper = PairStepper(batch.solver, s0, batch.state_1, control, device)
     stepper.run(4)  # warm-up (and, on CPU, the first launches of every kernel)
     start = time.perf_counter()
     stepper.run(steps)
@@ -185,89 +170,24 @@ def time_env_steps(env, warmup: int, steps: int) -> float:
 
 
 def env_rate(
-    agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None, fastpath: bool = True,
+    agents: tuple[str, str], worlds: int, steps: int, device: str = "cpu", options: dict | None = None,
     physics: str = "mujoco_warp",
 ) -> dict:
     """Sim world-steps/s of ``InteractionEnv.step`` (physics, reward, observations, resets)."""
-    from buddy_warp.env import InteractionEnv
+    from buddy_warp.env import EnvConfig, InteractionEnv
 
-    env = InteractionEnv(
-        agents, _stand_graph(), worlds, device, seed=0, episode_seconds=5.0, solver_options=options, cpu_fastpath=fastpath,
-        physics=physics,
-    )
+    config = EnvConfig(episode_seconds=5.0, solver_options=dict(options or {}), physics=physics)
+    env = InteractionEnv(agents, _stand_graph(), worlds, device, seed=0, config=config)
     env.reset()
     policy_steps = max(1, steps // env.decimation)
     elapsed = time_env_steps(env, 2, policy_steps)
     return {"world_steps_per_s": worlds * policy_steps * env.decimation / elapsed, "policy_steps_per_s": worlds * policy_steps / elapsed}
 
 
-def _step_batch(batch: list, steps: int) -> None:
-    """Advance one [solver, state_0, state_1, control] batch by ``steps`` sim steps."""
-    solver, s0, s1, control = batch
-    for _ in range(steps):
-        solver.step(s0, s1, control, None, SIM_DT)
-        s0, s1 = s1, s0
-    batch[1], batch[2] = s0, s1
-
-
-def threads_rate(
-    agents: tuple[str, str], worlds: int, steps: int, options: dict | None = None, parts: int = 2, fastpath: bool = True,
-    physics: str = "mujoco_warp",
-) -> dict:
-    """World-steps/s of ``parts`` batches of ``worlds / parts`` worlds stepped by ``parts`` Python
-    threads at once. Warp calls a CPU kernel through ctypes, which releases the GIL while the kernel
-    runs, so the threads could overlap except for the Python side of each launch. The batches are
-    built and warmed up (compiled) one after the other first. Measured: mujoco_warp's own tiled
-    Cholesky kernel segfaults when two threads run it at once (Warp's CPU tile storage is not per
-    thread); with ``buddy_warp.cpu_fastpath`` there is no tile kernel left. ``measure`` runs this in a
-    child process and records a crash."""
-    batches = []
-    for _ in range(parts):
-        _, solver, s0, s1, control, _ = _newton_batch(agents, worlds // parts, "cpu", options, fastpath, physics, 1)
-        batch = [solver, s0, s1, control]
-        _step_batch(batch, 3)
-        batches.append(batch)
-    barrier = threading.Barrier(parts)
-    spans: list = [None] * parts
-
-    def work(i: int) -> None:
-        barrier.wait()
-        start = time.perf_counter()
-        _step_batch(batches[i], steps)
-        spans[i] = (start, time.perf_counter())
-
-    threads = [threading.Thread(target=work, args=(i,)) for i in range(parts)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    elapsed = max(s[1] for s in spans) - min(s[0] for s in spans)
-    return {"world_steps_per_s": (worlds // parts) * parts * steps / elapsed, "parts": parts}
-
-
-def _child_entry(fn_name: str, args: tuple, queue) -> None:
-    torch.set_num_threads(1)
-    queue.put(globals()[fn_name](*args))
-
-
-def in_child_process(fn_name: str, *args) -> dict:
-    """Run ``fn_name(*args)`` of this module in a fresh process; a crash becomes {"crashed": exit code}."""
-    ctx = mp.get_context("spawn")
-    queue = ctx.Queue()
-    proc = ctx.Process(target=_child_entry, args=(fn_name, args, queue))
-    proc.start()
-    proc.join()
-    if proc.exitcode != 0:
-        return {"crashed": proc.exitcode}
-    return queue.get()
-
-
 _PROCESS_TIMEOUT_S = 900.0  # build + compile + warm-up + the timed steps of one process, at most
 
 
-def _process_worker(
-    index: int, agents, worlds: int, steps: int, options: dict, barrier, queue, fastpath: bool = True, physics: str = "mujoco_warp"
-) -> None:
+def _process_worker(index: int, agents, worlds: int, steps: int, options: dict, barrier, queue, physics: str = "mujoco_warp") -> None:
     """One process of ``processes_rate``: build and warm up its own batch, wait for the others, time
     ``steps`` steps, send (index, worlds, start, end) or (index, "error", message)."""
     try:
@@ -275,8 +195,8 @@ def _process_worker(
         import warp as wp
 
         wp.config.quiet = True
-        _, solver, s0, s1, control, _ = _newton_batch(agents, worlds, "cpu", options, fastpath, physics, 1)
-        stepper = PairStepper(solver, s0, s1, control, "cpu")
+        batch = world_batch(agents, worlds, "cpu", options, physics, 1)
+        stepper = PairStepper(batch.solver, batch.state_0, batch.state_1, batch.control, "cpu")
         stepper.run(4)
         barrier.wait(timeout=_PROCESS_TIMEOUT_S)
         start = time.monotonic()  # CLOCK_MONOTONIC: one clock for every process of the machine
@@ -288,8 +208,7 @@ def _process_worker(
 
 
 def processes_rate(
-    agents: tuple[str, str], worlds: int, steps: int, options: dict | None = None, parts: int = 2, fastpath: bool = True,
-    physics: str = "mujoco_warp",
+    agents: tuple[str, str], worlds: int, steps: int, options: dict | None = None, parts: int = 2, physics: str = "mujoco_warp",
 ) -> dict:
     """World-steps/s of ``parts`` processes, each stepping its own share of the ``worlds`` (the shares
     differ by at most one world) from a common start (a barrier after every process has built,
@@ -300,7 +219,7 @@ def processes_rate(
     barrier, queue = ctx.Barrier(parts), ctx.Queue()
     shares = [worlds // parts + (1 if i < worlds % parts else 0) for i in range(parts)]
     procs = [
-        ctx.Process(target=_process_worker, args=(i, agents, n, steps, dict(options or {}), barrier, queue, fastpath, physics))
+        ctx.Process(target=_process_worker, args=(i, agents, n, steps, dict(options or {}), barrier, queue, physics))
         for i, n in enumerate(shares)
     ]
     for p in procs:
@@ -414,15 +333,15 @@ def _newton_coords_from_qpos(qpos: np.ndarray, embodiments: tuple[Embodiment, Em
 
 
 def kernel_profile(
-    agents: tuple[str, str], worlds: int, steps: int = 10, top: int = 12, options: dict | None = None, fastpath: bool = True,
-    physics: str = "mujoco_warp",
+    agents: tuple[str, str], worlds: int, steps: int = 10, top: int = 12, options: dict | None = None, physics: str = "mujoco_warp",
 ) -> dict:
     """Where one Newton step's time goes: wall time and launches per step of each kernel (Warp CPU
     launches run synchronously, so timing the launch call times the kernel plus its launch cost);
     with mujoco_c, the Warp launches are SolverMuJoCo's conversions and the rest is C MuJoCo."""
     import warp as wp
 
-    _, solver, s0, s1, control, _ = _newton_batch(agents, worlds, "cpu", options, fastpath, physics)
+    batch = world_batch(agents, worlds, "cpu", options, physics)
+    solver, s0, s1, control = batch.solver, batch.state_0, batch.state_1, batch.control
     for _ in range(3):
         solver.step(s0, s1, control, None, SIM_DT)
         s0, s1 = s1, s0
@@ -475,17 +394,16 @@ def measure(
     device: str = "cpu",
     options: dict | None = None,
     processes: int = 2,
-    fastpath: bool = True,
     physics: str = "auto",
 ) -> dict:
     """One row: Newton (on ``device``, with ``physics``) and C MuJoCo (CPU) on ``worlds`` worlds for
     ``seconds`` of simulated time, both with the solver ``options`` (on top of
-    ``pair_solver_options``); mujoco_warp with ``buddy_warp.cpu_fastpath`` unless ``fastpath`` is False."""
+    ``pair_solver_options``)."""
     options = dict(options or {})
     physics = resolve_physics(physics, device)
     steps = 2 * max(1, int(round(seconds / SIM_DT / 2)))  # whole pairs of steps (PairStepper)
     embodiments = (get_embodiment(agents[0]), get_embodiment(agents[1]))
-    newton_result = newton_rate(agents, worlds, steps, device, options, fastpath, physics)
+    newton_result = newton_rate(agents, worlds, steps, device, options, physics)
     c1 = mujoco_c_rate(agents, worlds, steps, threads=1, options=options)
     cores = os.cpu_count() or 1
     cn = mujoco_c_rate(agents, worlds, steps, threads=cores, options=options) if cores > 1 else c1
@@ -501,7 +419,6 @@ def measure(
         "cuda_graph_error": newton_result["cuda_graph_error"],
         "physics": physics,
         "physics_threads": default_threads() if physics == "mujoco_c" else None,
-        "cpu_fastpath": bool(fastpath and on_cpu and physics == "mujoco_warp"),
         "solver_options": solver_options,
         "options_newton_only": sorted(k for k in solver_options if k not in _MJ_OPTIONS),
         "load_average_1min": os.getloadavg()[0],
@@ -526,20 +443,18 @@ def measure(
             ]
         )
         row["hinge_difference_to_mujoco_c_max_rad"] = float(np.abs(c_coords[hinge] - n_coords[hinge]).max())
-        row["env_step"] = env_rate(agents, worlds, steps, device, options, fastpath, physics)
+        row["env_step"] = env_rate(agents, worlds, steps, device, options, physics)
         if physics == "mujoco_c":  # the same batch on one thread, and the other physics for comparison
-            row["one_thread"] = newton_rate(agents, worlds, steps, device, options, fastpath, physics, threads=1)
-            row["mujoco_warp"] = newton_rate(agents, worlds, steps, device, options, fastpath, "mujoco_warp")
+            row["one_thread"] = newton_rate(agents, worlds, steps, device, options, physics, threads=1)
+            row["mujoco_warp"] = newton_rate(agents, worlds, steps, device, options, "mujoco_warp")
             for key in ("one_thread", "mujoco_warp"):
                 row[key].pop("final_joint_q")
             row["ratio_mujoco_warp_to_mujoco_c"] = row["mujoco_warp"]["world_steps_per_s"] / best_c
-        elif on_cpu and cores > 1 and worlds >= 2:
-            row["two_threads"] = in_child_process("threads_rate", agents, worlds, steps, options, 2, fastpath, physics)
         if on_cpu and processes > 1 and worlds >= processes:
-            row["processes"] = processes_rate(agents, worlds, steps, options, processes, fastpath, physics)
+            row["processes"] = processes_rate(agents, worlds, steps, options, processes, physics)
             row["ratio_processes_to_mujoco_c"] = row["processes"].get("world_steps_per_s", 0.0) / best_c
         if on_cpu:
-            row["profile"] = kernel_profile(agents, worlds, options=options, fastpath=fastpath, physics=physics)
+            row["profile"] = kernel_profile(agents, worlds, options=options, physics=physics)
     return row
 
 
@@ -551,7 +466,7 @@ def print_table(rows: list[dict]) -> None:
             f"{r['baseline']['mujoco_c_world_steps_per_s']:>14.0f} {r['ratio_newton_to_mujoco_c']:>6.2f} "
             f"{r['tracking_error_max_rad']:>10.4f}"
         )
-        for key in ("env_step", "one_thread", "mujoco_warp", "two_threads", "processes"):
+        for key in ("env_step", "one_thread", "mujoco_warp", "processes"):
             if key in r and "crashed" in r[key]:
                 print(f"    {key:<14} crashed ({r[key]['crashed']})")
             elif key in r:
@@ -573,31 +488,15 @@ def print_table(rows: list[dict]) -> None:
 
 def parse_solver_options(text: str) -> dict:
     """``--solver-options`` JSON -> dict of SolverMuJoCo keyword arguments (BuddyError if not)."""
-    import newton
-
     try:
         options = json.loads(text)
     except json.JSONDecodeError as e:
         raise BuddyError(f"--solver-options is not JSON ({e}): {text!r}") from None
-    if not isinstance(options, dict):
-        raise BuddyError(f"--solver-options must be a JSON object, got {text!r}")
-    known = set(inspect.signature(newton.solvers.SolverMuJoCo.__init__).parameters) - {"self", "model"}
-    unknown = sorted(set(options) - known)
-    if unknown:
-        raise BuddyError(f"--solver-options: unknown SolverMuJoCo option(s) {unknown}; known: {sorted(known)}")
+    check_solver_options(options, "--solver-options")
     for key, value in options.items():
         if key in _MJ_ENUMS and isinstance(value, str) and value.lower() not in _MJ_ENUMS[key]:
             raise BuddyError(f"--solver-options: {key}={value!r}, expected one of {sorted(_MJ_ENUMS[key])}")
     return options
-
-
-def parse_agents(text: str) -> tuple[str, str]:
-    names = tuple(n.strip() for n in text.split(","))
-    if len(names) != 2:
-        raise BuddyError(f"--agents needs two embodiment names separated by a comma, got {text!r}")
-    for n in names:
-        get_embodiment(n)
-    return names  # type: ignore[return-value]
 
 
 @report_errors
@@ -618,9 +517,6 @@ def main(argv: list[str] | None = None) -> int:
         help="Newton's physics: mujoco_c (C MuJoCo's step inside SolverMuJoCo, every core) or mujoco_warp "
         "(its kernels); auto: mujoco_c on the CPU, mujoco_warp on cuda",
     )
-    parser.add_argument(
-        "--stock", action="store_true", help="mujoco_warp with its own kernels only (no buddy_warp.cpu_fastpath), for comparison"
-    )
     parser.add_argument("--json", default=None, help="write the results here (atomically)")
     args = parser.parse_args(argv)
     if args.worlds < 1 or args.seconds <= 0:
@@ -639,12 +535,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.agents is None:
             pairs = list(itertools.combinations_with_replacement(EMBODIMENT_NAMES, 2))
         else:
-            pairs = [parse_agents(args.agents)]
+            pairs = [parse_agents(args.agents, DEFAULT_PAIR)]
         jobs = [(p, n, False) for p in pairs for n in SWEEP_WORLDS if n <= args.max_worlds]
     else:
-        jobs = [(parse_agents(args.agents or "humanoid,humanoid"), args.worlds, True)]
+        jobs = [(parse_agents(args.agents, DEFAULT_PAIR), args.worlds, True)]
     rows = [
-        measure(agents, n, args.seconds, full, args.device, options, args.processes, not args.stock, args.physics)
+        measure(agents, n, args.seconds, full, args.device, options, args.processes, args.physics)
         for agents, n, full in tqdm(jobs, desc="bench.sim", file=sys.stderr)
     ]
     print_table(rows)

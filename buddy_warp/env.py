@@ -1,14 +1,14 @@
 """The interaction environment: N Newton worlds, each a pair of agents imitating one demonstration.
 
 Every world holds two agents (any two embodiments) on a ground plane, PD position control, simulated
-by SolverMuJoCo (the one Newton solver measured to track hinge and ball-joint PD targets) at
-``sim_dt`` = 1/120 s with the policy at 60 Hz (``decimation`` 2). The reward is the
+by SolverMuJoCo (the Newton solver that tracks both hinge and ball-joint PD targets) every
+``sim_dt`` (default 1/120 s), the policy acting every ``decimation`` sim steps (default 2). The reward is the
 interaction-consistency reward of ``kernels.rewards`` computed on ``state.body_q`` through the vertex
 correspondence, plus the root-height, tilt and torque regularisers.
 
 Episodes: each world starts at a random frame of the demonstration, both agents placed where their
-demonstrator's pelvis is (xy), facing the demonstrator's heading, in their neutral pose plus noise. An
-episode ends by termination (an agent's root below its fall height, or a non-finite value in the
+demonstrator's pelvis is (xy), facing the demonstrator's heading (``buddy_warp.quat.person_heading``),
+in their neutral pose plus noise. An episode ends by termination (an agent's root below its fall height, or a non-finite value in the
 world's state: that world is reset, never an exception) or by time-out (``episode_seconds`` or the
 rest of the clip, whichever is shorter). Done worlds are reset inside ``step``; the observation
 returned is the first of the new episode.
@@ -16,16 +16,17 @@ returned is the first of the new episode.
 All state stays in Warp/torch arrays on the env's device; the step loop makes no host copies (views
 through ``wp.to_torch``; resets are masked on the device).
 
-Physics (``physics``): "mujoco_c" advances SolverMuJoCo's worlds in C MuJoCo on the CPU's cores
-(``buddy_warp.mujoco_c``: the same model and conversions, each world stepped as MuJoCo steps it;
-7-10x faster than mujoco_warp's kernels on this CPU); "mujoco_warp" runs mujoco_warp's kernels
-(with ``buddy_warp.cpu_fastpath`` on a CPU). "auto", the default: mujoco_c on a CPU, mujoco_warp on
-a GPU.
+The options live in one ``EnvConfig`` (defaults that work; ``to_dict``/``from_dict`` for a run
+folder). The batch and its solver come from ``buddy_warp.world.build_world_batch``. Physics
+(``EnvConfig.physics``): "mujoco_c" advances SolverMuJoCo's worlds in C MuJoCo on the CPU's cores
+(``buddy_warp.mujoco_c``: the same model and conversions, each world stepped as MuJoCo steps it);
+"mujoco_warp" runs mujoco_warp's kernels (on a CPU too: the GPU's code path). "auto", the default:
+mujoco_c on a CPU, mujoco_warp on a GPU.
 
 Besides ``reset()`` / ``step(actions)``: ``reset(mask)`` resets some worlds, ``reset_to(frame, joint_q)``
-starts every world at one frame (optionally in given coordinates), ``step_targets(joint_q)`` steps
-with PD targets given as joint coordinates, and ``play_trajectories`` plays a joint trajectory per
-agent (the IK-retargeting baseline) through the physics and returns its per-step interaction reward.
+starts every world at one frame (optionally in given coordinates), and ``step_targets(joint_q)``
+steps with PD targets given as joint coordinates (``buddy_warp.baselines`` plays the IK-retargeting
+baseline through it).
 
 Observation of agent a (all in its heading frame: the yaw of its root, z up):
   root height (1), root rotation as its body x and z axes (6), root linear and angular velocity (6),
@@ -44,23 +45,25 @@ by their bone lengths, the human counterpart of a body's L).
 
 from __future__ import annotations
 
-import sys
-from dataclasses import dataclass
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields
 
 import newton
 import numpy as np
 import torch
 import warp as wp
 
-from buddy_warp import cpu_fastpath as cpu_fastpath_module
-from buddy_warp import mujoco_c
 from buddy_warp.correspondence import correspond
 from buddy_warp.eig import EmbeddedGraph
 from buddy_warp.embodiments import ROOT_COORDS, Embodiment, get_embodiment
 from buddy_warp.errors import BuddyError
+from buddy_warp.mujoco_c import PHYSICS
+from buddy_warp.quat import person_heading, quat_mul, quat_rotate, rotate_z, yaw_of, yaw_quat
 from buddy_warp.retarget import body_scale, human_morphology_length
 from buddy_warp.skeleton import JOINT_INDEX, NUM_JOINTS
-from buddy_warp.world import AgentSlot, PairWorld, build_pair_world, pair_solver_options
+from buddy_warp.solver_buffers import BufferMonitor
+from buddy_warp.world import AgentSlot, PairWorld, build_world_batch, check_solver_options
 from kernels.interaction_graph import embedded_graph_features_from_body_q
 from kernels.rewards import FusedInteractionReward, RewardWeights, root_regularisers, torque_penalty
 
@@ -96,54 +99,113 @@ class ResetNoise:
     xy: float = 0.03
 
 
-# ----------------------------------------------------------------------------- quaternions (xyzw)
+#: the weight dataclasses of an EnvConfig, by field
+_WEIGHTS = {"reward_weights": RewardWeights, "regulariser_weights": RegulariserWeights, "reset_noise": ResetNoise}
 
 
-def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Hamilton product of quaternions [..., 4] (x, y, z, w)."""
-    ax, ay, az, aw = a.unbind(-1)
-    bx, by, bz, bw = b.unbind(-1)
-    return torch.stack(
-        (
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ),
-        dim=-1,
-    )
+def _check_number(key: str, value, minimum: float | None = None, strictly: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise BuddyError(f"{key}: expected a finite number, got {value!r}")
+    if minimum is not None and (value <= minimum if strictly else value < minimum):
+        raise BuddyError(f"{key}: must be {'>' if strictly else '>='} {minimum}, got {value!r}")
+    return float(value)
 
 
-def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate vectors v [..., 3] by unit quaternions q [..., 4]."""
-    u, w = q[..., :3], q[..., 3:]
-    t = 2.0 * torch.cross(u, v, dim=-1)
-    return v + w * t + torch.cross(u, t, dim=-1)
+@dataclass(frozen=True)
+class EnvConfig:
+    """The options of an ``InteractionEnv``; the defaults work. Written into a run folder
+    (``to_dict``) and read back (``from_dict``), so a run is rebuilt as it was trained.
 
+    episode_seconds: longest episode (s; the rest of the clip may cut it shorter). sim_dt: sim step
+    (s). decimation: sim steps per policy step. future_frames: reference frames ahead observed.
+    reward_weights, regulariser_weights, reset_noise: the weights and noise dataclasses.
+    solver_options: SolverMuJoCo keyword arguments over ``pair_solver_options`` (JSON values; None
+    is no options).
+    physics: "auto", "mujoco_c" or "mujoco_warp" (module docstring).
+    """
 
-def yaw_quat(yaw: torch.Tensor) -> torch.Tensor:
-    """Rotations about z by ``yaw`` [...] -> quaternions [..., 4]."""
-    half = 0.5 * yaw
-    zero = torch.zeros_like(half)
-    return torch.stack((zero, zero, torch.sin(half), torch.cos(half)), dim=-1)
+    episode_seconds: float = 5.0
+    sim_dt: float = 1.0 / 120.0
+    decimation: int = 2
+    future_frames: tuple[int, ...] = (0, 3, 6, 10)
+    reward_weights: RewardWeights = RewardWeights()
+    regulariser_weights: RegulariserWeights = RegulariserWeights()
+    reset_noise: ResetNoise = ResetNoise()
+    solver_options: dict = field(default_factory=dict)
+    physics: str = "auto"
 
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__  # frozen: normalise the values once, here
+        set_(self, "episode_seconds", _check_number("EnvConfig.episode_seconds", self.episode_seconds, 0.0, strictly=True))
+        set_(self, "sim_dt", _check_number("EnvConfig.sim_dt", self.sim_dt, 0.0, strictly=True))
+        if isinstance(self.decimation, bool) or not isinstance(self.decimation, int) or self.decimation < 1:
+            raise BuddyError(f"EnvConfig.decimation: expected an integer >= 1, got {self.decimation!r}")
+        frames = self.future_frames
+        if (
+            not isinstance(frames, (tuple, list))
+            or not frames
+            or any(isinstance(f, bool) or not isinstance(f, int) or f < 0 for f in frames)
+        ):
+            raise BuddyError(f"EnvConfig.future_frames: expected a non-empty list of integers >= 0, got {frames!r}")
+        set_(self, "future_frames", tuple(frames))
+        for key, kind in _WEIGHTS.items():
+            weights = getattr(self, key)
+            if not isinstance(weights, kind):
+                raise BuddyError(f"EnvConfig.{key}: expected a {kind.__name__}, got {weights!r}")
+            for f in fields(kind):
+                # noise amplitudes are >= 0, the regularisers' scales > 0, weights any finite number
+                minimum = 0.0 if kind is ResetNoise or f.name.endswith("_scale") else None
+                _check_number(f"EnvConfig.{key}.{f.name}", getattr(weights, f.name), minimum, f.name.endswith("_scale"))
+        if self.solver_options is None:
+            set_(self, "solver_options", {})
+        check_solver_options(self.solver_options, "EnvConfig.solver_options")
+        try:
+            options = json.loads(json.dumps(self.solver_options))
+        except (TypeError, ValueError):
+            raise BuddyError(f"EnvConfig.solver_options: values must be JSON values, got {self.solver_options!r}") from None
+        set_(self, "solver_options", options)  # a copy: the caller's dict may change
+        if self.physics not in PHYSICS:
+            raise BuddyError(f"EnvConfig.physics: {self.physics!r}, expected one of {', '.join(PHYSICS)}")
 
-def yaw_of(q: torch.Tensor) -> torch.Tensor:
-    """Heading angle of the body x axis of rotations q [..., 4] -> [...]."""
-    x_axis = quat_rotate(q, torch.tensor([1.0, 0.0, 0.0], dtype=q.dtype, device=q.device).expand(q.shape[:-1] + (3,)))
-    return torch.atan2(x_axis[..., 1], x_axis[..., 0])
+    def to_dict(self) -> dict:
+        """JSON-safe nested dict of every option (``from_dict`` reads it back)."""
+        out = asdict(self)
+        out["future_frames"] = list(self.future_frames)
+        return out
 
+    @classmethod
+    def from_dict(cls, d: dict, source: str | None = None) -> EnvConfig:
+        """The config of ``d`` (as ``to_dict`` writes it); missing keys, nested ones too, take the
+        defaults, so configs written before an option existed still load. An unknown key or a bad
+        value is a BuddyError naming the key (prefixed with ``source``, e.g. the run.json path)."""
+        try:
+            return cls._from_dict(d)
+        except BuddyError as e:
+            if source is None:
+                raise
+            raise BuddyError(f"{source}: {e}") from None
 
-def rotate_z(v: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
-    """Rotate vectors v [..., 3] about z by the angle whose cos/sin broadcast against v[..., 0]."""
-    x, y = v[..., 0], v[..., 1]
-    return torch.stack((cos * x - sin * y, sin * x + cos * y, v[..., 2]), dim=-1)
-
-
-def demonstrator_heading(positions: np.ndarray) -> np.ndarray:
-    """Heading angle [T, 2] of each demonstrator from the hips: forward = (left hip - right hip) x up."""
-    left = positions[:, :, JOINT_INDEX["l_hip"]] - positions[:, :, JOINT_INDEX["r_hip"]]
-    return np.arctan2(-left[..., 0], left[..., 1])  # (lx, ly, 0) x (0, 0, 1) = (ly, -lx, 0)
+    @classmethod
+    def _from_dict(cls, d: dict) -> EnvConfig:
+        if not isinstance(d, dict):
+            raise BuddyError(f"EnvConfig: expected an object of options, got {d!r}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(str(k) for k in set(d) - known)
+        if unknown:
+            raise BuddyError(f"EnvConfig: unknown key(s) {unknown}; known: {sorted(known)}")
+        values = dict(d)
+        for key, kind in _WEIGHTS.items():
+            if key not in values:
+                continue
+            part = values[key]
+            if not isinstance(part, dict):
+                raise BuddyError(f"EnvConfig.{key}: expected an object, got {part!r}")
+            names = {f.name for f in fields(kind)}
+            extra = sorted(str(k) for k in set(part) - names)
+            if extra:
+                raise BuddyError(f"EnvConfig.{key}: unknown key(s) {extra}; known: {sorted(names)}")
+            values[key] = kind(**{k: _check_number(f"EnvConfig.{key}.{k}", v) for k, v in part.items()})
+        return cls(**values)
 
 
 # ----------------------------------------------------------------------------- the environment
@@ -154,76 +216,58 @@ class InteractionEnv:
 
     def __init__(
         self,
-        agents: tuple[str, str] = ("stretch", "stretch"),
-        eig: EmbeddedGraph | None = None,
+        agents: tuple[str, str],
+        eig: EmbeddedGraph,
         num_worlds: int = 16,
         device: str = "cpu",
         seed: int = 0,
-        episode_seconds: float = 5.0,
-        sim_dt: float = 1.0 / 120.0,
-        decimation: int = 2,
-        future_frames: tuple[int, ...] = (0, 3, 6, 10),
-        reward_weights: RewardWeights = RewardWeights(),
-        regulariser_weights: RegulariserWeights = RegulariserWeights(),
-        reset_noise: ResetNoise = ResetNoise(),
-        solver_options: dict | None = None,
-        cpu_fastpath: bool = True,
-        physics: str = "auto",
+        config: EnvConfig = EnvConfig(),
         physics_threads: int | None = None,
     ) -> None:
-        """``solver_options`` override ``pair_solver_options``. ``physics``: "auto", "mujoco_c" or
-        "mujoco_warp" (module docstring); ``physics_threads``: threads of mujoco_c (default: this
-        process's share of the cores). ``cpu_fastpath`` (mujoco_warp on a CPU) steps with
-        ``buddy_warp.cpu_fastpath``'s sparse factorizations (the same results, about a quarter
-        faster for two humanoids); it is process-wide while installed."""
-        if eig is None:
-            raise BuddyError("InteractionEnv needs an embedded interaction graph (eig=EmbeddedGraph)")
+        """``num_worlds`` worlds of the two embodiments named by ``agents`` imitating ``eig`` on
+        ``device``; ``seed`` seeds start frames and reset noise; ``physics_threads``: threads of
+        mujoco_c (default: this process's share of the cores)."""
         if len(agents) != 2:
             raise BuddyError(f"agents must name two embodiments, got {agents!r}")
-        if episode_seconds <= 0:
-            raise BuddyError(f"episode_seconds must be positive, got {episode_seconds}")
+        self.config = config
         self.device = str(device)
         self.num_worlds = int(num_worlds)
-        self.sim_dt = float(sim_dt)
-        self.decimation = int(decimation)
+        self.sim_dt = config.sim_dt
+        self.decimation = config.decimation
         self.policy_dt = self.sim_dt * self.decimation
         self.eig = eig
-        self.future_frames = tuple(int(f) for f in future_frames)
-        self.regulariser_weights = regulariser_weights
-        self.reset_noise = reset_noise
+        self.future_frames = config.future_frames
+        self.regulariser_weights = config.regulariser_weights
+        self.reset_noise = config.reset_noise
         self._generator = torch.Generator(device=self.device).manual_seed(int(seed))
 
         self.embodiments: tuple[Embodiment, Embodiment] = (get_embodiment(agents[0]), get_embodiment(agents[1]))
         self.agent_names = tuple(agents)
-        self.world: PairWorld = build_pair_world(self.embodiments, self.num_worlds, self.device)
-        self.model = self.world.model
+        batch = build_world_batch(
+            self.embodiments, self.num_worlds, self.device, config.physics, config.solver_options, physics_threads
+        )
+        self.world: PairWorld = batch.world
+        self.model = batch.model
         self.slots: tuple[AgentSlot, AgentSlot] = self.world.agents
-        self.state_0 = self.model.state()
-        self.state_1 = self.model.state()
-        self.control = self.model.control()
-        newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state_0)
-        options = pair_solver_options(self.embodiments, solver_options)
+        self.state_0, self.state_1, self.control = batch.state_0, batch.state_1, batch.control
+        self.solver = batch.solver
+        self.physics, self.physics_core = batch.physics, batch.physics_core
         self._on_cpu = not wp.get_device(self.device).is_cuda
-        self.physics = physics = mujoco_c.resolve_physics(physics, self.device)
-        self.cpu_fastpath = physics == "mujoco_warp" and self._on_cpu and cpu_fastpath_module.use(cpu_fastpath)
-        self.solver = newton.solvers.SolverMuJoCo(self.model, **options)
-        self.physics_core = mujoco_c.attach(self.solver, physics_threads) if physics == "mujoco_c" else None
+        #: the solver's buffer usage (``buffer_peak``, ``buffer_usage()``), checked every sim step on
+        #: the CPU, every BUFFER_CHECK_INTERVAL policy steps on a GPU (a check reads back to the host)
+        self.buffers = BufferMonitor(self.solver, self.physics_core, "+".join(self.agent_names))
 
         W, dev = self.num_worlds, self.device
         self._setup_views()
         self._setup_reference()
-        self._setup_reward(reward_weights)
+        self._setup_reward(config.reward_weights)
 
-        self.episode_steps = max(1, int(round(episode_seconds / self.policy_dt)))
+        self.episode_steps = max(1, int(round(config.episode_seconds / self.policy_dt)))
         self._frames_per_step = self.eig.fps * self.policy_dt
         self.start_frame = torch.zeros(W, dtype=torch.int64, device=dev)
         self.episode_length = torch.full((W,), self.episode_steps, dtype=torch.int64, device=dev)
         self.steps = torch.zeros(W, dtype=torch.int64, device=dev)
         self.frame = torch.zeros(W, dtype=torch.int32, device=dev)  # advanced in place: the reward kernel holds it
-        #: the most contacts (all worlds) and constraint rows (one world) any sim step needed so far,
-        #: checked every sim step on the CPU, every BUFFER_CHECK_INTERVAL policy steps on a GPU
-        self.buffer_peak = {"contacts": 0, "rows": 0}
-        self._buffer_warned = False
         self._policy_steps = 0
 
         self.obs_dims = (self._agent_obs_dim(0), self._agent_obs_dim(1))
@@ -280,7 +324,7 @@ class InteractionEnv:
         positions = self.eig.clip.positions.astype(np.float64)  # [T, 2, 22, 3]
         self.num_frames = self.eig.num_frames
         self.ref_positions = self._tensor(positions)
-        self.ref_heading = self._tensor(demonstrator_heading(positions))  # [T, 2]
+        self.ref_heading = self._tensor(person_heading(positions))  # [T, 2]
         self.ref_features = self._tensor(self.eig.features)  # [T, k, 6]
         self.ref_edge_index = self._tensor(self.eig.edge_index, torch.int32)  # [T, k, 2]
         human_lengths = [human_morphology_length(positions[:, a]) for a in range(2)]
@@ -483,57 +527,21 @@ class InteractionEnv:
         self._apply_joint_targets(targets)
         return self._advance()
 
-    def _frame_after(self, steps: torch.Tensor) -> torch.Tensor:
-        """Reference frame [W] int32 of each world after ``steps`` [W] policy steps of its episode."""
+    def frame_after(self, steps: torch.Tensor) -> torch.Tensor:
+        """Reference frame [W] int32 of each world after ``steps`` [W] policy steps of its episode
+        (``frame_after(steps + 1)``: the frame the next step's reward reads)."""
         frame = self.start_frame + torch.floor(steps * self._frames_per_step + 1e-6).to(torch.int64)
         return frame.clamp_max(self.num_frames - 1).to(torch.int32)
 
-    def buffer_usage(self) -> dict:
-        """Contacts of the last sim step (all worlds) and constraint rows (the fullest world), against
-        the solver's capacities. mujoco_warp counts past a full buffer and drops what does not fit;
-        C MuJoCo (physics mujoco_c) sizes both per step within its arena: capacities None, and
-        "full_worlds" counts the worlds whose step ran out of it."""
-        if self.physics_core is not None:
-            counts = self.physics_core.counts()
-            return {
-                "contacts": counts["contacts"],
-                "contact_capacity": None,
-                "rows": counts["rows"],
-                "row_capacity": None,
-                "full_worlds": counts["full_worlds"],
-            }
-        d = self.solver.mjw_data
-        return {
-            "contacts": int(d.nacon.numpy()[0]),
-            "contact_capacity": int(d.naconmax),
-            "rows": int(d.nefc.numpy().max()),
-            "row_capacity": int(d.njmax),
-        }
+    @property
+    def buffer_peak(self) -> dict:
+        """The most contacts (all worlds) and constraint rows (one world) a checked sim step needed."""
+        return self.buffers.peak
 
-    def _check_buffers(self) -> None:
-        usage = self.buffer_usage()
-        peak = self.buffer_peak
-        peak["contacts"] = max(peak["contacts"], usage["contacts"])
-        peak["rows"] = max(peak["rows"], usage["rows"])
-        if usage["contact_capacity"] is None:
-            if usage["full_worlds"] and not self._buffer_warned:
-                self._buffer_warned = True
-                print(
-                    f"warning: {'+'.join(self.agent_names)}: {usage['full_worlds']} world(s) ran out of C MuJoCo's "
-                    "arena for contacts or constraint rows (MuJoCo dropped them); raise the model's memory",
-                    file=sys.stderr,
-                )
-            return
-        over = usage["contacts"] > usage["contact_capacity"] or usage["rows"] > usage["row_capacity"]
-        if over and not self._buffer_warned:
-            self._buffer_warned = True
-            print(
-                f"warning: {'+'.join(self.agent_names)}: the solver's buffers overflowed, constraints were dropped "
-                f"(contacts {usage['contacts']} of {usage['contact_capacity']} for all worlds, rows {usage['rows']} "
-                f"of {usage['row_capacity']} in one world); raise the embodiments' contact_capacity / "
-                "constraint_capacity or pass solver_options",
-                file=sys.stderr,
-            )
+    def buffer_usage(self) -> dict:
+        """Contacts and constraint rows of the last sim step against the solver's capacities
+        (``buddy_warp.solver_buffers.buffer_usage``)."""
+        return self.buffers.usage()
 
     def _advance(self) -> tuple[Obs, torch.Tensor, torch.Tensor, dict]:
         for _ in range(self.decimation):
@@ -541,12 +549,12 @@ class InteractionEnv:
             self.state_0, self.state_1 = self.state_1, self.state_0
             self._views["state_0"], self._views["state_1"] = self._views["state_1"], self._views["state_0"]
             if self._on_cpu:
-                self._check_buffers()
+                self.buffers.check()
         self._policy_steps += 1
         if not self._on_cpu and self._policy_steps % BUFFER_CHECK_INTERVAL == 0:
-            self._check_buffers()
+            self.buffers.check()
         self.steps += 1
-        self.frame.copy_(self._frame_after(self.steps))
+        self.frame.copy_(self.frame_after(self.steps))
 
         body_q, body_qd, q, qd = self._views["state_0"]
         finite = (
@@ -595,38 +603,6 @@ class InteractionEnv:
         }
         self._reset_worlds(done)
         return self._observe(), reward, done, info
-
-    def play_trajectories(
-        self, trajectories: tuple[torch.Tensor, torch.Tensor], start_frame: int = 0
-    ) -> dict[str, torch.Tensor]:
-        """Play one joint-coordinate trajectory per agent through the physics with PD tracking.
-
-        trajectories: agent a's coordinates [T, coords_a] at the demonstration's frames (free root
-        first, e.g. ``buddy_warp.retarget.ik_retarget``); every world starts at ``start_frame`` in the
-        trajectory's pose, then each policy step targets the trajectory at the world's reference
-        frame. Runs one episode (``episode_seconds`` or the rest of the clip). Returns "r_ic" [S, W]
-        (0 once a world has fallen), "alive" [S, W] bool (no termination yet) and "frame" [S]: the
-        kinematic-retargeting baseline's interaction reward.
-        """
-        traj = [torch.as_tensor(t, dtype=torch.float32, device=self.device) for t in trajectories]
-        for a, t in enumerate(traj):
-            if t.ndim != 2 or t.shape[0] != self.num_frames or t.shape[1] != self.slots[a].coord_count:
-                raise BuddyError(
-                    f"trajectory of agent {a} must be [{self.num_frames}, {self.slots[a].coord_count}], got {list(t.shape)}"
-                )
-        self.reset_to(start_frame, (traj[0][start_frame], traj[1][start_frame]))
-        steps = int(self.episode_length[0])
-        alive = torch.ones(self.num_worlds, dtype=torch.bool, device=self.device)
-        rewards, alives, frames = [], [], []
-        for _ in range(steps):
-            # track the pose of the moment the step ends at (the frame the reward will read)
-            frame = self._frame_after(self.steps + 1).long()
-            _, _, _, info = self.step_targets([traj[0][frame], traj[1][frame]])
-            alive = alive & ~info["terminated"]
-            rewards.append(torch.where(alive, info["r_ic"], torch.zeros_like(info["r_ic"])))
-            alives.append(alive.clone())
-            frames.append(info["frame"][0])
-        return {"r_ic": torch.stack(rewards), "alive": torch.stack(alives), "frame": torch.stack(frames)}
 
     def _compute_torque(self) -> None:
         """PD torque of every actuated dof [W, action_0 + action_1], clamped to the effort limits:

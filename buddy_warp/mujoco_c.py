@@ -13,21 +13,30 @@ whole integration state is loaded before its step (``mjSTATE_INTEGRATION``: ever
 depends on, warm start included), so the memory does not grow with the batch, and the result is
 bit-identical at any thread count.
 
-Why: on a CPU, Warp runs each kernel on one thread and mujoco_warp's step is ~150 GPU-shaped
-launches; C MuJoCo on the same model is several times faster (``bench.sim`` measures both). The
-solver's contract is unchanged: the same state, control and reset, the same model (the solver's
-``mj_model`` is the one ``mjw_model`` was put from), each world stepped exactly as MuJoCo steps it.
-It is a CPU backend: ``attach`` refuses a CUDA solver.
+Why: on a CPU, Warp runs each kernel on one thread and mujoco_warp's step is many small launches
+shaped for a GPU, while C MuJoCo steps a world in one call and the batch spreads the worlds over
+every core (``bench.sim`` measures both). The solver's contract is unchanged: the same state,
+control and reset, the same model (the solver's ``mj_model`` is the one ``mjw_model`` was put
+from), each world stepped exactly as MuJoCo steps it. It is a CPU backend: ``attach`` refuses a
+CUDA solver.
 
     solver = newton.solvers.SolverMuJoCo(model, ...)
     core = mujoco_c.attach(solver)           # from now on solver.step advances in C MuJoCo
     core.counts()                             # contacts and constraint rows of the last step
+
+``attach`` replaces a private method, so it first checks that the installed Newton's
+``SolverMuJoCo.step`` still advances through it (``check_solver_contract``) and refuses otherwise,
+naming the Newton version. MuJoCo's warnings (a bad state, a full arena) would go to
+``MUJOCO_LOG.TXT`` in the working folder and to stdout; ``report_mujoco_warnings`` (called by
+``buddy_warp.world.build_world_batch``) routes them to Python's ``warnings`` instead.
 """
 
 from __future__ import annotations
 
+import inspect
 import os
 import threading
+import warnings
 
 import numpy as np
 
@@ -85,6 +94,47 @@ def default_threads() -> int:
     return max(1, cores // max(1, int(os.environ.get("LOCAL_WORLD_SIZE", "1"))))
 
 
+#: the SolverMuJoCo method ``attach`` replaces: its mujoco_warp advance of every world
+REPLACED_METHOD = "_mujoco_warp_step"
+
+
+class MujocoWarning(RuntimeWarning):
+    """A warning of C MuJoCo (e.g. a non-finite state, a full arena), reported through ``warnings``."""
+
+
+def _report_warning(message: str) -> None:
+    warnings.warn(f"MuJoCo: {message.strip()}", MujocoWarning)
+
+
+def report_mujoco_warnings() -> None:
+    """Route C MuJoCo's warnings of this process to Python's ``warnings`` (category
+    ``MujocoWarning``) in place of its default handler, which appends them to ``MUJOCO_LOG.TXT`` in
+    the current folder and prints them. A handler someone else installed is kept."""
+    import mujoco
+
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_report_warning)
+
+
+def check_solver_contract(solver_class: type) -> None:
+    """BuddyError unless ``solver_class.step`` still advances its worlds through the method that
+    ``attach`` replaces (a Newton release that renamed or inlined it would silently bypass C MuJoCo)."""
+    import newton
+
+    step = getattr(solver_class, "step", None)
+    code = getattr(inspect.unwrap(step), "__code__", None) if callable(step) else None
+    if not callable(getattr(solver_class, REPLACED_METHOD, None)):
+        problem = f"has no method {REPLACED_METHOD}"
+    elif code is None or REPLACED_METHOD not in code.co_names:  # the names step() looks up
+        problem = f"step() no longer calls {REPLACED_METHOD}"
+    else:
+        return
+    raise BuddyError(
+        f"mujoco_c: {solver_class.__name__} of Newton {newton.__version__} {problem}; this buddy_warp "
+        "replaces that method, so it needs the Newton release it pins (or use physics mujoco_warp)"
+    )
+
+
 class MujocoCCore:
     """The C MuJoCo advance of one SolverMuJoCo (see the module's text); made by ``attach``."""
 
@@ -92,13 +142,14 @@ class MujocoCCore:
         import mujoco
         from mujoco import batch as mujoco_batch
 
+        check_solver_contract(type(solver))
         if getattr(solver, "use_mujoco_cpu", False) or getattr(solver, "mjw_data", None) is None:
             raise BuddyError("mujoco_c.attach needs a SolverMuJoCo on its mujoco_warp backend (use_mujoco_cpu=False)")
         if solver.mjw_data.qpos.device.is_cuda:
             raise BuddyError("mujoco_c.attach runs on the CPU; this solver is on " + str(solver.mjw_data.qpos.device))
         if getattr(solver, "_use_speculative_contacts", False):
             raise BuddyError("mujoco_c.attach does not support use_speculative_contacts")
-        if isinstance(getattr(solver, "_mujoco_warp_step", None), _Advance):
+        if isinstance(getattr(solver, REPLACED_METHOD, None), _Advance):
             raise BuddyError("this solver already has a C MuJoCo core attached")
         self._mujoco_batch = mujoco_batch
         self.solver = solver
@@ -195,13 +246,13 @@ class MujocoCCore:
 
     def close(self) -> None:
         """Give the solver its mujoco_warp advance back (the batch and its threads go with this core)."""
-        if isinstance(self.solver.__dict__.get("_mujoco_warp_step"), _Advance):
-            del self.solver.__dict__["_mujoco_warp_step"]
+        if isinstance(self.solver.__dict__.get(REPLACED_METHOD), _Advance):
+            del self.solver.__dict__[REPLACED_METHOD]
             self.solver.__dict__.pop("notify_model_changed", None)
 
 
 class _Advance:
-    """The callable that stands in for ``solver._mujoco_warp_step``."""
+    """The callable that stands in for the solver's ``REPLACED_METHOD``."""
 
     def __init__(self, core: MujocoCCore) -> None:
         self.core = core
@@ -220,9 +271,10 @@ def _model_changes_refused(flags) -> None:
 def attach(solver, threads: int | None = None) -> MujocoCCore:
     """Make ``solver`` (a SolverMuJoCo on the CPU) advance its worlds in C MuJoCo on ``threads``
     threads (default: this process's cores). Returns the core (``counts()``, ``close()``). Model
-    changes after this (``notify_model_changed``) are refused: every world steps the template model."""
+    changes after this (``notify_model_changed``) are refused: every world steps the template model.
+    A BuddyError if the installed Newton's solver no longer steps through ``REPLACED_METHOD``."""
     core = MujocoCCore(solver, threads)
-    solver._mujoco_warp_step = _Advance(core)  # instance attributes: the class keeps its methods
+    setattr(solver, REPLACED_METHOD, _Advance(core))  # instance attributes: the class keeps its methods
     solver.notify_model_changed = _model_changes_refused
     return core
 

@@ -1,35 +1,44 @@
 """The IK-retargeting baseline: a kinematic joint trajectory that puts an embodiment where the demonstrator is.
 
-Per frame, damped least squares over Newton's forward kinematics places the embodiment's root and the
-end effectors corresponded to the demonstrator's (:mod:`buddy_warp.correspondence`) at the
-demonstrator's positions scaled by ``L_embodiment / L_human`` (about the world origin, so two agents
-keep their scaled spacing), and turns the root to the demonstrator's pelvis orientation (humanoids:
-full orientation; robots: heading only, kept upright). Jacobians are finite differences evaluated in
-one batched ``newton.eval_fk`` call (one world per perturbed variable). Each frame starts from the
-last; joints stay inside their limits; a weak pull to the neutral pose fixes joints the targets leave
-free (the Go2's rear legs). The Stretch's root is planar (x, y, heading; its height and tilt stay
-neutral) and its wheel angles are derived from the base motion (rolling without slip), so a player can
-drive the wheels to follow it as best it can. The result is kinematic; the simulator tracks it.
+Newton's batched Levenberg-Marquardt IK (``newton.ik``, analytic Jacobians) places the embodiment's
+root and the end effectors corresponded to the demonstrator's (:mod:`buddy_warp.correspondence`)
+at the demonstrator's positions scaled by ``L_embodiment / L_human`` (about the world origin, so two
+agents keep their scaled spacing), and turns the root to the demonstrator's pelvis orientation
+(humanoids: full orientation; robots: heading only, at a per-body weight). The root leads (its
+position weighs more than an end effector's); joint limits are a penalty during the solve and a
+clip after it; a weak pull to the neutral pose fixes joints the targets leave free (the Go2's rear
+legs). Frames are independent problems solved together: key frames first from the neutral pose,
+then every frame from the key frames' interpolation, so a clip costs a few batched solves. The
+Stretch's root stays planar (a penalty on its height and tilt, then projected to x, y, heading) and
+its wheel angles are derived from the base motion (rolling without slip), so a player can drive
+the wheels to follow it as best it can. The result is kinematic; the simulator tracks it.
+How it measures against a finite-difference solver of the project's own: ``docs/retarget.md``.
 """
 
 from __future__ import annotations
 
 import functools
-import math
+from dataclasses import dataclass
 
+import newton
+import newton.ik
 import numpy as np
+import warp as wp
 
 from buddy_warp import skeleton
 from buddy_warp.clip import InteractionClip
 from buddy_warp.correspondence import correspond
-from buddy_warp.embodiments import ROOT_COORDS, Embodiment, get_embodiment, quat_rotate
+from buddy_warp.embodiments import ROOT_COORDS, Embodiment, get_embodiment
 from buddy_warp.errors import BuddyError
+from buddy_warp.quat import matrix_to_quat, quat_rotate, yaw_of, yaw_quat
 
-_FD_STEP = 1e-3  # rad or m: large against float32 FK noise, small against the joint curvature
-_DAMPING = 1e-3
 _NEUTRAL_PULL = 0.03  # weight of (neutral - q) rows against metres of end-effector error
 _ROOT_WEIGHT = 3.0  # the root leads: a body that cannot reach every end effector still goes where the person goes
+_TARGET_NAMES = ("pelvis", *skeleton.END_EFFECTORS)  # the root, then the end effectors
 _ORIENTATION_WEIGHT = {"humanoid": 0.3, "child": 0.3, "go2ar": 0.3, "stretch": 0.05}
+_LIMIT_WEIGHT = 10.0  # per rad beyond a limit: steep against the pull, soft enough for LM to step back
+_BATCH = 32  # frames solved together: small enough that padding the last batch costs little
+_PLANAR_WEIGHT = 30.0  # per m of base height and per unit of tilt: a wheeled base stays on the floor
 
 
 def body_scale(embodiment: Embodiment, positions: np.ndarray) -> float:
@@ -57,118 +66,249 @@ def pelvis_rotation(positions: np.ndarray) -> np.ndarray:
     return frame(positions) @ frame(skeleton.rest_positions()).T
 
 
-def _matrix_to_quat(m: np.ndarray) -> np.ndarray:
-    """Rotation matrix [3, 3] -> quaternion (x, y, z, w)."""
-    t = np.trace(m)
-    if t > 0:
-        s = math.sqrt(t + 1.0) * 2
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+@dataclass(frozen=True)
+class RetargetTargets:
+    """What the retargeting aims at for one demonstrator: ``points`` [T, 6, 3] (the root, then
+    ``skeleton.END_EFFECTORS``) at the demonstrator's positions scaled by ``body_scale``, placed on
+    the body's points ``bodies`` [6] (body index within one agent) + ``offsets`` [6, 3] (body frame);
+    ``root_rotation`` [T, 4] (x, y, z, w): the pelvis orientation (robots: its heading only). A
+    wheeled base's root point keeps its neutral height."""
+
+    names: tuple[str, ...]
+    points: np.ndarray
+    bodies: np.ndarray
+    offsets: np.ndarray
+    root_rotation: np.ndarray
+
+
+def retarget_targets(clip: InteractionClip, person: int, embodiment: Embodiment | str) -> RetargetTargets:
+    """The :class:`RetargetTargets` of ``person`` (0 or 1) of ``clip`` for ``embodiment``."""
+    if isinstance(embodiment, str):
+        embodiment = get_embodiment(embodiment)
+    if person not in (0, 1):
+        raise BuddyError(f"person must be 0 or 1, got {person!r}")
+    positions = np.asarray(clip.positions[:, person], dtype=np.float64)  # [T, 22, 3]
+    corr = correspond(embodiment)
+    joints = [skeleton.JOINT_INDEX[n] for n in _TARGET_NAMES]
+    points = positions[:, joints] * body_scale(embodiment, positions)
+    offsets = corr.offset[joints].astype(np.float64)
+    rotation = pelvis_rotation(positions)
+    if embodiment.humanoid_scale is not None:
+        root_rotation = np.stack([matrix_to_quat(m) for m in rotation])
     else:
-        i = int(np.argmax(np.diag(m)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k]) * 2
-        q = [0.0, 0.0, 0.0, (m[k, j] - m[j, k]) / s]
-        q[i] = 0.25 * s
-        q[j] = (m[j, i] + m[i, j]) / s
-        q[k] = (m[k, i] + m[i, k]) / s
-    q = np.array(q)
-    return q / np.linalg.norm(q)
+        root_rotation = yaw_quat(np.arctan2(rotation[:, 1, 0], rotation[:, 0, 0]))
+    if _planar(embodiment):
+        neutral = embodiment.neutral_joint_q
+        points[:, 0, 2] = neutral[2] + quat_rotate(neutral[3:7], offsets[0])[2]
+    return RetargetTargets(_TARGET_NAMES, points, corr.body_index[joints].copy(), offsets, root_rotation)
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array(
-        [aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-         aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz]
-    )  # fmt: skip
+def _planar(embodiment: Embodiment) -> bool:
+    return embodiment.name == "stretch"
+
+@wp.kernel
+def _neutral_residuals(
+    joint_q: wp.array2d(dtype=float),  # [batch, coords]
+    neutral: wp.array(dtype=float),  # [joints] hinge coordinates after the free root
+    weight: float,
+    start_idx: int,
+    residuals: wp.array2d(dtype=float),  # [batch, residuals]
+):
+    row, k = wp.tid()
+    residuals[row, start_idx + k] = weight * (neutral[k] - joint_q[row, 7 + k])
 
 
-def _axis_angle_quat(v: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(v))
-    if angle < 1e-12:
-        return np.array([0.0, 0.0, 0.0, 1.0])
-    return np.concatenate([np.sin(angle / 2) * v / angle, [np.cos(angle / 2)]])
+@wp.kernel
+def _neutral_jacobian(
+    weight: float,
+    start_idx: int,
+    jacobian: wp.array3d(dtype=float),  # [batch, residuals, dofs]
+):
+    row, k = wp.tid()
+    jacobian[row, start_idx + k, 6 + k] = -weight
 
 
-def _rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
-    """Rotation vector [3] taking quaternion ``current`` to ``target`` (world frame)."""
-    cx, cy, cz, cw = current
-    d = _quat_mul(target, np.array([-cx, -cy, -cz, cw]))
-    if d[3] < 0:
-        d = -d
-    s = np.linalg.norm(d[:3])
-    return np.zeros(3) if s < 1e-12 else d[:3] / s * 2.0 * math.atan2(s, d[3])
+class _NeutralPull(newton.ik.IKObjective):
+    """Rows weight * (neutral - q) of every hinge after the free root (one coordinate = one dof)."""
+
+    def __init__(self, neutral: np.ndarray, weight: float):
+        super().__init__()
+        self.neutral_np = np.asarray(neutral, dtype=np.float32)
+        self.weight = weight
+
+    def bind_device(self, device) -> None:
+        super().bind_device(device)
+        self.neutral = wp.array(self.neutral_np, dtype=float, device=device)
+
+    def residual_dim(self) -> int:
+        return len(self.neutral_np)
+
+    def supports_analytic(self) -> bool:
+        return True
+
+    def compute_residuals(self, body_q, joint_q, model, residuals, start_idx, problem_idx) -> None:
+        wp.launch(
+            _neutral_residuals,
+            dim=(joint_q.shape[0], self.residual_dim()),
+            inputs=[joint_q, self.neutral, self.weight, start_idx],
+            outputs=[residuals],
+            device=self.device,
+        )
+
+    def compute_jacobian_analytic(self, body_q, joint_q, model, jacobian, joint_S_s, start_idx) -> None:
+        wp.launch(
+            _neutral_jacobian,
+            dim=(joint_q.shape[0], self.residual_dim()),
+            inputs=[self.weight, start_idx],
+            outputs=[jacobian],
+            device=self.device,
+        )
 
 
-class _IKModel:
-    """A Newton model of one embodiment replicated once per IK variable plus once for the base pose."""
+@wp.kernel
+def _planar_residuals(
+    body_q: wp.array2d(dtype=wp.transform),  # [batch, bodies]; body 0 is the root
+    height: float,
+    weight: float,
+    start_idx: int,
+    residuals: wp.array2d(dtype=float),
+):
+    row = wp.tid()
+    root = body_q[row, 0]
+    up = wp.quat_rotate(wp.transform_get_rotation(root), wp.vec3(0.0, 0.0, 1.0))
+    residuals[row, start_idx + 0] = weight * (height - wp.transform_get_translation(root)[2])
+    residuals[row, start_idx + 1] = -weight * up[0]
+    residuals[row, start_idx + 2] = -weight * up[1]
+
+
+@wp.kernel
+def _planar_jacobian(
+    body_q: wp.array2d(dtype=wp.transform),
+    joint_S_s: wp.array2d(dtype=wp.spatial_vector),  # [batch, dofs]: (velocity at the origin, angular)
+    weight: float,
+    start_idx: int,
+    jacobian: wp.array3d(dtype=float),
+):
+    row, dof = wp.tid()  # the free root's six dofs
+    root = body_q[row, 0]
+    p = wp.transform_get_translation(root)
+    up = wp.quat_rotate(wp.transform_get_rotation(root), wp.vec3(0.0, 0.0, 1.0))
+    s = joint_S_s[row, dof]
+    omega = wp.vec3(s[3], s[4], s[5])
+    dp = wp.vec3(s[0], s[1], s[2]) + wp.cross(omega, p)
+    dup = wp.cross(omega, up)
+    jacobian[row, start_idx + 0, dof] = -weight * dp[2]
+    jacobian[row, start_idx + 1, dof] = -weight * dup[0]
+    jacobian[row, start_idx + 2, dof] = -weight * dup[1]
+
+
+class _PlanarRoot(newton.ik.IKObjective):
+    """A wheeled base on the floor: rows for its root height and the tilt of its up axis."""
+
+    def __init__(self, height: float, weight: float):
+        super().__init__()
+        self.height = height
+        self.weight = weight
+
+    def residual_dim(self) -> int:
+        return 3
+
+    def supports_analytic(self) -> bool:
+        return True
+
+    def compute_residuals(self, body_q, joint_q, model, residuals, start_idx, problem_idx) -> None:
+        wp.launch(
+            _planar_residuals,
+            dim=body_q.shape[0],
+            inputs=[body_q, self.height, self.weight, start_idx],
+            outputs=[residuals],
+            device=self.device,
+        )
+
+    def compute_jacobian_analytic(self, body_q, joint_q, model, jacobian, joint_S_s, start_idx) -> None:
+        wp.launch(
+            _planar_jacobian,
+            dim=(body_q.shape[0], 6),
+            inputs=[body_q, joint_S_s, self.weight, start_idx],
+            outputs=[jacobian],
+            device=self.device,
+        )
+
+
+class _NewtonRetarget:
+    """``newton.ik`` problems for one embodiment: a fixed batch of ``_BATCH`` frames, one problem a
+    frame, so memory stays bounded and one solver serves clips of any length."""
 
     def __init__(self, embodiment: Embodiment):
-        import newton
+        frames = _BATCH
+        builder = newton.ModelBuilder()
+        embodiment.add_to_builder(builder)
+        self.model = builder.finalize(device="cpu")
+        corr = correspond(embodiment)
+        joints = [skeleton.JOINT_INDEX[n] for n in _TARGET_NAMES]
+        self.point_targets = [wp.zeros(frames, dtype=wp.vec3, device="cpu") for _ in joints]
+        self.rotation_target = wp.zeros(frames, dtype=wp.vec4, device="cpu")
+        objectives = [
+            newton.ik.IKObjectivePosition(
+                int(corr.body_index[j]), wp.vec3(*corr.offset[j]), target, weight=_ROOT_WEIGHT if k == 0 else 1.0
+            )
+            for k, (j, target) in enumerate(zip(joints, self.point_targets))
+        ]
+        objectives.append(
+            newton.ik.IKObjectiveRotation(
+                int(corr.body_index[0]), wp.quat_identity(), self.rotation_target,
+                weight=_ORIENTATION_WEIGHT[embodiment.name],
+            )
+        )  # fmt: skip
+        objectives.append(
+            newton.ik.IKObjectiveJointLimit(self.model.joint_limit_lower, self.model.joint_limit_upper, _LIMIT_WEIGHT)
+        )
+        objectives.append(_NeutralPull(embodiment.neutral_joint_q[ROOT_COORDS:], _NEUTRAL_PULL))
+        if _planar(embodiment):
+            objectives.append(_PlanarRoot(float(embodiment.neutral_root_height), _PLANAR_WEIGHT))
+        self.solver = newton.ik.IKSolver(self.model, frames, objectives, jacobian_mode=newton.ik.IKJacobianType.ANALYTIC)
+        self.joint_q = wp.zeros((frames, self.model.joint_coord_count), dtype=float, device="cpu")
 
-        self.embodiment = embodiment
-        self.planar = embodiment.name == "stretch"
-        joints = embodiment.actuated_joints
-        # Variables: root translation (3, or x, y), root rotation (3, or heading), position-driven joints.
-        self.root_translation = [0, 1] if self.planar else [0, 1, 2]
-        self.root_rotation = [2] if self.planar else [0, 1, 2]
-        self.joint_vars = [i for i, j in enumerate(joints) if j.mode == "position"]
-        self.n_vars = len(self.root_translation) + len(self.root_rotation) + len(self.joint_vars)
-        agent = newton.ModelBuilder()
-        embodiment.add_to_builder(agent)
-        scene = newton.ModelBuilder()
-        scene.replicate(agent, self.n_vars + 1)
-        self.model = scene.finalize(device="cpu")
-        self.state = self.model.state()
-        self.lower = np.array([joints[i].lower for i in self.joint_vars])
-        self.upper = np.array([joints[i].upper for i in self.joint_vars])
-
-    def perturbed(self, q: np.ndarray) -> np.ndarray:
-        """[n_vars + 1, coords] copies of q, copy 1 + k moved by the FD step along variable k."""
-        qs = np.repeat(q[None], self.n_vars + 1, axis=0)
-        row = 1
-        for axis in self.root_translation:
-            qs[row, axis] += _FD_STEP
-            row += 1
-        for axis in self.root_rotation:
-            qs[row, 3:7] = _quat_mul(_axis_angle_quat(np.eye(3)[axis] * _FD_STEP), q[3:7])
-            row += 1
-        for i in self.joint_vars:
-            qs[row, ROOT_COORDS + i] += _FD_STEP
-            row += 1
-        return qs
-
-    def apply(self, q: np.ndarray, dx: np.ndarray) -> np.ndarray:
-        """q moved by the variable step dx, joint limits respected."""
-        q = q.copy()
-        k = 0
-        for axis in self.root_translation:
-            q[axis] += dx[k]
-            k += 1
-        rot = np.zeros(3)
-        for axis in self.root_rotation:
-            rot[axis] = dx[k]
-            k += 1
-        q[3:7] = _quat_mul(_axis_angle_quat(rot), q[3:7])
-        q[3:7] /= np.linalg.norm(q[3:7])
-        idx = ROOT_COORDS + np.array(self.joint_vars, dtype=np.int64)
-        q[idx] = np.clip(q[idx] + dx[k:], self.lower, self.upper)
-        return q
-
-    def body_poses(self, qs: np.ndarray) -> np.ndarray:
-        """Forward kinematics of [n_vars + 1, coords] joint vectors -> body_q [n_vars + 1, bodies, 7]."""
-        import newton
-        import warp as wp
-
-        joint_q = wp.array(qs.reshape(-1).astype(np.float32), dtype=float, device="cpu")
-        newton.eval_fk(self.model, joint_q, self.model.joint_qd, self.state)
-        return self.state.body_q.numpy().astype(np.float64).reshape(self.n_vars + 1, -1, 7)
+    def solve(self, targets: RetargetTargets, seed: np.ndarray, iterations: int) -> np.ndarray:
+        """Joint coordinates [T, coords] that reach ``targets`` (T frames) from the seed [T, coords]."""
+        out = np.empty(seed.shape)
+        for start in range(0, len(seed), _BATCH):
+            # the last batch is filled up with its final frame
+            rows = np.minimum(np.arange(start, start + _BATCH), len(seed) - 1)
+            for k, target in enumerate(self.point_targets):
+                target.assign(targets.points[rows, k].astype(np.float32))
+            self.rotation_target.assign(targets.root_rotation[rows].astype(np.float32))
+            self.joint_q.assign(seed[rows].astype(np.float32))
+            self.solver.step(self.joint_q, self.joint_q, iterations=iterations)
+            n = min(_BATCH, len(seed) - start)
+            out[start : start + n] = self.joint_q.numpy()[:n]
+        return out
 
 
 @functools.lru_cache(maxsize=4)
-def _ik_model(name: str) -> _IKModel:
-    return _IKModel(get_embodiment(name))
+def _newton_retarget(name: str) -> _NewtonRetarget:
+    return _NewtonRetarget(get_embodiment(name))
+
+
+def _neutral_seed(targets: RetargetTargets, embodiment: Embodiment) -> np.ndarray:
+    """[T, coords]: the neutral pose with its root point on the root target, turned to the root rotation."""
+    seed = np.repeat(embodiment.neutral_joint_q[None], len(targets.points), axis=0)
+    seed[:, 3:7] = targets.root_rotation
+    seed[:, :3] = targets.points[:, 0] - quat_rotate(targets.root_rotation, targets.offsets[0])
+    return seed
+
+
+def _interpolate(keys: np.ndarray, key_q: np.ndarray, frames: int) -> np.ndarray:
+    """Joint coordinates [frames, coords] linear between key frames ``keys`` [K] of key_q [K, coords]
+    (root quaternions sign-aligned first, then normalised)."""
+    key_q = key_q.copy()
+    for k in range(1, len(key_q)):
+        if np.dot(key_q[k, 3:7], key_q[k - 1, 3:7]) < 0:
+            key_q[k, 3:7] *= -1.0
+    t = np.arange(frames)
+    q = np.stack([np.interp(t, keys, key_q[:, c]) for c in range(key_q.shape[1])], axis=-1)
+    q[:, 3:7] /= np.linalg.norm(q[:, 3:7], axis=-1, keepdims=True)
+    return q
 
 
 def ik_retarget(
@@ -176,95 +316,42 @@ def ik_retarget(
     person: int,
     embodiment: Embodiment | str,
     *,
-    iterations: int = 4,
-    first_iterations: int = 30,
-    stride: int = 1,
+    iterations: int = 15,
+    first_iterations: int = 60,
+    stride: int = 8,
 ) -> np.ndarray:
-    """Joint coordinates [T, coords] (float32, Newton layout of one agent) that follow ``person`` of ``clip``.
+    """Joint coordinates [T, coords] (float32, Newton layout of one agent: free root x, y, z, qx, qy,
+    qz, qw, then the hinges) that follow ``person`` (0 or 1) of ``clip``.
 
-    ``person``: 0 or 1. ``iterations``: damped-least-squares steps per frame, warm-started from the
-    previous frame (``first_iterations`` for the first). ``stride``: solve every stride-th frame and
-    interpolate linearly between (root quaternion normalised), for long clips.
+    Every ``stride``-th frame (and the last) is solved first, ``first_iterations`` LM iterations from
+    the neutral pose; their linear interpolation seeds every frame, refined by ``iterations`` more.
     """
     if isinstance(embodiment, str):
         embodiment = get_embodiment(embodiment)
-    if person not in (0, 1):
-        raise BuddyError(f"person must be 0 or 1, got {person!r}")
     if stride < 1:
         raise BuddyError(f"stride must be >= 1, got {stride}")
-    positions = np.asarray(clip.positions[:, person], dtype=np.float64)  # [T, 22, 3]
-    ik = _ik_model(embodiment.name)
-    corr = correspond(embodiment)
-    scale = body_scale(embodiment, positions)
-
-    # Targets: the root and each SMPL end effector, at the demonstrator's scaled positions.
-    targets = [0] + [skeleton.JOINT_INDEX[e] for e in skeleton.END_EFFECTORS]
-    target_pos = positions[:, targets] * scale  # [T, 6, 3]
-    bodies = corr.body_index[targets]
-    offsets = corr.offset[targets].astype(np.float64)
-    point_weight = np.ones((len(targets), 3))
-    point_weight[0] = _ROOT_WEIGHT
-    if ik.planar:
-        point_weight[0, 2] = 0.0  # a wheeled base stays on the floor: only its x, y follow the pelvis
-    rotation = pelvis_rotation(positions)
-    humanoid = embodiment.humanoid_scale is not None
-    orientation_weight = _ORIENTATION_WEIGHT[embodiment.name]
-    neutral = embodiment.neutral_joint_q.copy()
-    joint_idx = ROOT_COORDS + np.array(ik.joint_vars, dtype=np.int64)
-    n_root = len(ik.root_translation) + len(ik.root_rotation)
-
-    def root_target(t: int) -> np.ndarray:
-        m = rotation[t]
-        if not humanoid:
-            yaw = math.atan2(m[1, 0], m[0, 0])
-            m = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
-        return _matrix_to_quat(m)
-
-    def residual(body_q: np.ndarray, t: int, q_target: np.ndarray) -> np.ndarray:
-        """[..., rows] weighted residual of every copy: points, root orientation, neutral pull."""
-        b = body_q[:, bodies]  # [copies, 6, 7]
-        points = b[..., :3] + quat_rotate(b[..., 3:], offsets)
-        rows = [(point_weight * (target_pos[t][None] - points)).reshape(len(body_q), -1)]
-        rows.append(orientation_weight * np.stack([_rotation_error(q_target, bq[3:7]) for bq in body_q[:, 0]]))
-        return np.concatenate(rows, axis=1)
-
-    solve_frames = list(range(0, len(positions), stride))
-    if solve_frames[-1] != len(positions) - 1:
-        solve_frames.append(len(positions) - 1)
-    q = neutral.copy()
-    q[:2] = target_pos[0, 0, :2]
-    if not ik.planar:
-        q[2] = target_pos[0, 0, 2]
-    q[3:7] = root_target(0)
-    solved = {}
-    for n, t in enumerate(solve_frames):
-        q_target = root_target(t)
-        for _ in range(first_iterations if n == 0 else iterations):
-            body_q = ik.body_poses(ik.perturbed(q))
-            res = residual(body_q, t, q_target)
-            jac = (res[0][None] - res[1:]) / _FD_STEP  # d(target - point)/dx = -d point/dx, so J = -dres/dx
-            r = res[0]
-            pull = np.zeros(ik.n_vars)
-            pull[n_root:] = neutral[joint_idx] - q[joint_idx]
-            lhs = jac @ jac.T + (_DAMPING + _NEUTRAL_PULL**2) * np.eye(ik.n_vars)
-            lhs[:n_root, :n_root] -= _NEUTRAL_PULL**2 * np.eye(n_root)  # the root is not pulled
-            rhs = jac @ r + _NEUTRAL_PULL**2 * pull
-            q = ik.apply(q, np.linalg.solve(lhs, rhs))
-        solved[t] = q.copy()
-
-    out = np.empty((len(positions), embodiment.coord_count))
-    for a, b in zip(solve_frames[:-1], solve_frames[1:]):
-        for t in range(a, b):
-            w = (t - a) / (b - a)
-            qa, qb = solved[a], solved[b]
-            out[t] = (1 - w) * qa + w * qb
-            if np.dot(qa[3:7], qb[3:7]) < 0:
-                out[t, 3:7] = (1 - w) * qa[3:7] - w * qb[3:7]
-            out[t, 3:7] /= np.linalg.norm(out[t, 3:7])
-    out[solve_frames[-1]] = solved[solve_frames[-1]]
-    if ik.planar:
-        _fill_wheel_angles(out, embodiment)
-    return out.astype(np.float32)
+    if iterations < 0 or first_iterations < 1:
+        raise BuddyError(f"iterations must be >= 0 and first_iterations >= 1, got {iterations}, {first_iterations}")
+    targets = retarget_targets(clip, person, embodiment)
+    frames = len(targets.points)
+    keys = np.unique(np.r_[np.arange(0, frames, stride), frames - 1])
+    key_targets = RetargetTargets(
+        targets.names, targets.points[keys], targets.bodies, targets.offsets, targets.root_rotation[keys]
+    )
+    key_q = _newton_retarget(embodiment.name).solve(
+        key_targets, _neutral_seed(key_targets, embodiment), first_iterations
+    )
+    q = _interpolate(keys, key_q, frames)
+    if iterations and len(keys) < frames:
+        q = _newton_retarget(embodiment.name).solve(targets, q, iterations)
+    joints = embodiment.actuated_joints
+    q[:, ROOT_COORDS:] = np.clip(q[:, ROOT_COORDS:], [j.lower for j in joints], [j.upper for j in joints])
+    q[:, 3:7] /= np.linalg.norm(q[:, 3:7], axis=-1, keepdims=True)
+    if _planar(embodiment):
+        q[:, 2] = embodiment.neutral_root_height
+        q[:, 3:7] = yaw_quat(yaw_of(q[:, 3:7]))
+        _fill_wheel_angles(q, embodiment)
+    return q.astype(np.float32)
 
 
 def _fill_wheel_angles(joint_q: np.ndarray, embodiment: Embodiment) -> None:

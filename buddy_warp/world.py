@@ -1,5 +1,6 @@
 """The Newton model of a world batch: N worlds, each one pair of agents (any two embodiments) on a
-shared ground plane, and the index layout that the environment reads its state through.
+shared ground plane, the index layout that the environment reads its state through, and the batch
+with its solver (``build_world_batch``: the one place a batch and its physics are put together).
 
 Each world is built once as a pair (agent 0 then agent 1, each added with its embodiment's
 ``add_to_builder``) and replicated; Newton's world grouping keeps worlds from colliding with each
@@ -10,12 +11,13 @@ world after world, so a per-world view is a reshape: ``body_q`` [W * bodies_per_
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 
 import newton
-import numpy as np
 import warp as wp
 
+from buddy_warp import mujoco_c
 from buddy_warp.embodiments import ROOT_COORDS, ROOT_DOFS, Embodiment, register_geom_priority
 from buddy_warp.errors import BuddyError
 
@@ -24,14 +26,8 @@ from buddy_warp.errors import BuddyError
 TEMPLATE_SPACING = 2.0
 
 #: SolverMuJoCo settings of a pair world beyond its buffer sizes (``pair_solver_options``); none:
-#: the solver stays at MuJoCo's defaults (Newton solver, pyramidal cone, implicitfast, 100 iterations,
-#: tolerance 1e-8), measured on the 2-core CPU with the humanoid pair at 64 worlds, interleaved with
-#: C MuJoCo under the same settings: the Newton solver converges in ~1 iteration a step, so capping
-#: ``iterations``/``ls_iterations`` or loosening ``tolerance`` saves nothing; CG takes 8-17 iterations
-#: and is slower; the elliptic cone is ~25% slower; ``euler`` goes NaN (the PD damping needs the
-#: implicit integration); a dense Jacobian is refused for nv > 60. What dominated was not an option:
-#: the dense Cholesky of the world's constraint Hessian and the level-by-level inertia factorization,
-#: both replaced on the CPU by ``buddy_warp.cpu_fastpath``.
+#: the solver stays at MuJoCo's defaults (Newton solver, pyramidal cone, implicitfast), which the
+#: PD drives need (their damping needs the implicit integration); ``bench.sim`` compares others.
 DEFAULT_SOLVER_OPTIONS: dict = {}
 
 
@@ -39,14 +35,23 @@ def pair_solver_options(embodiments, overrides: dict | None = None) -> dict:
     """SolverMuJoCo arguments of a pair world: per-world buffers of the two agents' summed
     ``contact_capacity`` (``nconmax``; mujoco_warp pools it over all worlds) and
     ``constraint_capacity`` (``njmax``), then ``DEFAULT_SOLVER_OPTIONS``, then ``overrides``.
-    Oversized buffers cost time on the CPU (a Stretch pair at 512 worlds steps 22% faster with
-    32 / 128 than with the 128 / 400 it had before)."""
+    The buffers are sized to the bodies, not generously: oversized buffers cost time on the CPU."""
     options = {
         "nconmax": sum(e.contact_capacity for e in embodiments),
         "njmax": sum(e.constraint_capacity for e in embodiments),
         **DEFAULT_SOLVER_OPTIONS,
     }
     return {**options, **(overrides or {})}
+
+
+def check_solver_options(options: dict, where: str) -> None:
+    """BuddyError naming ``where`` unless ``options`` is a dict of SolverMuJoCo keyword arguments."""
+    if not isinstance(options, dict):
+        raise BuddyError(f"{where}: must be an object of SolverMuJoCo options, got {options!r}")
+    known = set(inspect.signature(newton.solvers.SolverMuJoCo.__init__).parameters) - {"self", "model"}
+    unknown = sorted(str(k) for k in set(options) - known)
+    if unknown:
+        raise BuddyError(f"{where}: unknown SolverMuJoCo option(s) {unknown}; known: {sorted(known)}")
 
 
 @dataclass(frozen=True)
@@ -139,3 +144,46 @@ def build_pair_world(embodiments: tuple[Embodiment, Embodiment], num_worlds: int
         dofs_per_world=pair.joint_dof_count,
     )
 
+
+
+@dataclass
+class WorldBatch:
+    """A world batch ready to step: the model and its layout, SolverMuJoCo on ``physics``, and the
+    states and control it was built with. ``physics_core`` is the C MuJoCo core (``mujoco_c``) or
+    None (mujoco_warp's kernels). ``state_0`` holds the neutral pose of every world; whoever steps
+    the batch alternates ``state_0`` and ``state_1`` itself."""
+
+    world: PairWorld
+    model: newton.Model
+    solver: newton.solvers.SolverMuJoCo
+    state_0: newton.State
+    state_1: newton.State
+    control: newton.Control
+    physics: str
+    physics_core: mujoco_c.MujocoCCore | None
+
+
+def build_world_batch(
+    embodiments: tuple[Embodiment, Embodiment],
+    num_worlds: int,
+    device: str,
+    physics: str = "auto",
+    solver_options: dict | None = None,
+    threads: int | None = None,
+) -> WorldBatch:
+    """``num_worlds`` worlds of the pair at the neutral pose with their solver: SolverMuJoCo with
+    ``pair_solver_options(embodiments, solver_options)``, advanced by ``physics`` ("auto": mujoco_c
+    on a CPU, mujoco_warp on a GPU; ``mujoco_c.resolve_physics``); mujoco_c runs on ``threads``
+    threads (default: this process's share of the cores). C MuJoCo's warnings go to Python's
+    ``warnings`` (``mujoco_c.report_mujoco_warnings``), not into the working folder."""
+    physics = mujoco_c.resolve_physics(physics, device)
+    if solver_options is not None:
+        check_solver_options(solver_options, "solver_options")
+    mujoco_c.report_mujoco_warnings()
+    world = build_pair_world(embodiments, num_worlds, device)
+    model = world.model
+    state_0, state_1, control = model.state(), model.state(), model.control()
+    newton.eval_fk(model, model.joint_q, model.joint_qd, state_0)
+    solver = newton.solvers.SolverMuJoCo(model, **pair_solver_options(embodiments, solver_options))
+    core = mujoco_c.attach(solver, threads) if physics == "mujoco_c" else None
+    return WorldBatch(world, model, solver, state_0, state_1, control, physics, core)

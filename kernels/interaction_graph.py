@@ -41,8 +41,8 @@ def full_graph_kernel(
     pos_b: wp.array2d(dtype=wp.vec3),  # [B, Nb]
     features: wp.array3d(dtype=wp.float32),  # [B, Na*Nb, 6]
 ):
-    # one thread per (world b, vertex i of a), looping over the vertices of b: on the CPU this runs
-    # ~1.7x faster than a thread per edge (the loop stays in registers, tid decoding is paid once)
+    # one thread per (world b, vertex i of a), looping over the vertices of b: on the CPU the loop
+    # stays in registers and the thread index is decoded once (bench.kernels compares)
     b, i = wp.tid()
     nb = pos_b.shape[1]
     pa = pos_a[b, i]

@@ -161,8 +161,8 @@ def test_gradients_flow_through_the_hard_selection_to_the_query_and_keys():
 
 
 def test_trained_selection_leaves_the_uniform_attention_and_picks_consistent_edges(clips, tiny_mvae_path):
-    """The bug this guards against: the attention stayed within ~0.1 of flat over 484 edges (top
-    probability ~0.002), so the picks were noise. A short training must make it decisive."""
+    """Guards against an attention that stays near flat over the 484 edges (top probability near
+    1/484), whose picks are noise: a short training must make it decisive."""
     from buddy_warp.embedding.embed import EmbedConfig, clip_tensors, demonstration_selection, train_embedding
 
     mvae = load_mvae(tiny_mvae_path)
@@ -216,9 +216,12 @@ def test_resumed_mvae_training_restores_step_optimiser_and_continues_identically
         torch.testing.assert_close(a, b)
 
 
-def test_embed_cli_writes_eig_with_the_full_graph_features_at_the_selected_edges(tmp_path, clips, tiny_mvae_path):
+def test_embed_cli_writes_eig_with_the_full_graph_features_at_the_selected_edges(
+    tmp_path, monkeypatch, clips, tiny_mvae_path
+):
     from train.embed import main
 
+    monkeypatch.setenv("BUDDY_WARP_CACHE", str(tmp_path / "cache"))
     clip_path = clips[0].save(tmp_path / "clip.npz")
     main(["--clip", str(clip_path), "--mvae", str(tiny_mvae_path), "--edges", "3", "--quick",
           "--iterations", "3", "--out", str(tmp_path / "run")])
@@ -263,7 +266,7 @@ class _Replay(torch.nn.Module):
         super().__init__()
         self.poses, self.starts, self.push, self.frame = poses, torch.as_tensor(starts), push, 0
 
-    def forward(self, pose, graph):
+    def forward(self, pose, graph, generator=None):
         self.frame += 1
         nxt = self.poses[self.starts + self.frame].clone()  # [S, 2, 69] normalised
         nxt[..., 1] += self.push
@@ -306,6 +309,7 @@ def test_graph_normaliser_gives_unit_scale_features_and_same_affine_map_for_ever
         (["train.embed", "--scene", "no_such_scene", "--out", "unused"], "no_such_scene"),
         (["train.embed", "--edges", "0", "--out", "unused"], "--edges"),
         (["train.mvae", "--steps", "0", "--out", "unused"], "--steps"),
+        (["train.mvae", "--ship", "--quick"], "--ship"),
     ],
 )
 def test_bad_input_gives_one_line_and_exit_2(tmp_path, args, message):

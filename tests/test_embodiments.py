@@ -8,6 +8,7 @@ MuJoCo's compiler and kinematics are the independent reference for masses, heigh
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 
@@ -18,9 +19,9 @@ import torch
 
 from buddy_warp import skeleton
 from buddy_warp.clip import InteractionClip
-from buddy_warp.correspondence import correspond
-from buddy_warp.embodiments import EMBODIMENT_NAMES, ROOT_COORDS, get_embodiment
+from buddy_warp.embodiments import EMBODIMENT_NAMES, ROOT_COORDS, Embodiment, correspond, get_embodiment
 from buddy_warp.errors import BuddyError
+from buddy_warp.quat import yaw_of
 from buddy_warp.retarget import ik_retarget
 
 SIM_DT = 1.0 / 120.0
@@ -158,6 +159,60 @@ def test_body_indices_follow_newtons_body_order(name):
     assert [label.rsplit("/", 1)[-1] for label in labels] == list(e.body_names)
     for v in e.vertices:
         assert labels[e.body_index(v.body)].endswith("/" + v.body)
+
+
+def test_go2ar_joints_take_their_default_classes_and_own_attributes():
+    """Ranges, gains and effort limits as assets/go2ar.xml declares them through its default classes."""
+    joints = {j.name: j for j in get_embodiment("go2ar").actuated_joints}
+    assert (joints["FR_hip"].lower, joints["FR_hip"].upper) == (-1.0472, 1.0472)
+    assert (joints["RL_thigh"].lower, joints["RL_thigh"].upper) == (-0.5236, 4.5379)
+    calf = joints["RR_calf"]
+    assert (calf.lower, calf.upper, calf.effort_limit) == (-2.7227, -0.83776, 45.43)
+    assert (joints["FL_calf"].kp, joints["FL_calf"].kd) == (150.0, 3.0)
+    assert (joints["arm_2"].lower, joints["arm_2"].upper, joints["arm_2"].effort_limit) == (0.0, 3.14, 30.0)
+    assert (joints["arm_2"].kp, joints["arm_2"].kd) == (150.0, 5.0)
+    assert (joints["arm_5"].kp, joints["arm_5"].kd, joints["arm_5"].effort_limit) == (30.0, 1.0, 10.0)
+    assert [j.neutral for j in joints.values()][12:15] == [0.0, 1.5708, 1.5708]
+
+
+def test_stretch_wheels_are_unlimited_velocity_drives_and_the_lift_a_position_drive():
+    joints = {j.name: j for j in get_embodiment("stretch").actuated_joints}
+    wheel, lift = joints["left_wheel"], joints["lift"]
+    assert (wheel.mode, wheel.kp, wheel.kd, wheel.effort_limit) == ("velocity", 0.0, 10.0, 20.0)
+    assert wheel.lower == -np.inf and wheel.upper == np.inf
+    assert (lift.mode, lift.kp, lift.kd) == ("position", 8000.0, 400.0)
+    assert (lift.lower, lift.upper, lift.neutral) == (0.0, 1.1, 0.5)
+
+
+_ONE_HINGE = """<mujoco><worldbody><body name="base"><freejoint/><geom size="0.1"/>
+  <body name="link"><joint name="hinge" range="-90 45" actuatorfrcrange="-5 5"/><geom size="0.1"/></body>
+</body></worldbody>{actuator}{keyframe}</mujoco>"""
+_NEUTRAL = '<keyframe><key name="neutral" qpos="0 0 0 1 0 0 0 0"/></keyframe>'
+_POSITION = '<actuator><position joint="hinge" kp="10"/></actuator>'
+
+
+def _one_hinge(actuator: str, keyframe: str) -> Embodiment:
+    xml = _ONE_HINGE.format(actuator=actuator, keyframe=keyframe)
+    return Embodiment("toy", "a hinge", "base", (), (), 0.0, 1.0, {"default": 1.0}, mjcf=lambda: xml)
+
+
+def test_joint_ranges_in_degrees_are_read_in_radians():
+    (hinge,) = _one_hinge(_POSITION, _NEUTRAL).actuated_joints  # MJCF's default angle unit is the degree
+    assert (hinge.lower, hinge.upper) == pytest.approx((-math.pi / 2, math.pi / 4))
+    assert (hinge.kp, hinge.kd, hinge.effort_limit) == (10.0, 0.0, 5.0)
+
+
+@pytest.mark.parametrize(
+    ("actuator", "keyframe", "message"),
+    [
+        ("", _NEUTRAL, "'hinge' has no actuator"),
+        (_POSITION, "", "no keyframe 'neutral'"),
+        ('<actuator><motor joint="hinge"/></actuator>', _NEUTRAL, "neither a position nor a velocity servo"),
+    ],
+)
+def test_an_mjcf_the_embodiment_cannot_drive_is_a_user_error_naming_it(actuator, keyframe, message):
+    with pytest.raises(BuddyError, match=f"toy: .*{message}"):
+        _one_hinge(actuator, keyframe).actuated_joints
 
 
 @pytest.mark.parametrize("name", EMBODIMENT_NAMES)
@@ -345,7 +400,7 @@ def test_stretch_turns_in_place_at_the_commanded_rate():
     import newton
     import warp as wp
 
-    from buddy_warp.env import yaw_of
+    from buddy_warp.quat import yaw_of
 
     e = get_embodiment("stretch")
     scene = newton.ModelBuilder()

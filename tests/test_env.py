@@ -1,5 +1,6 @@
 """The interaction environment: standing still, per-world resets, NaN recovery, the reward against an
-independent NumPy computation of DESIGN.md's formula, observation shapes and time-outs.
+independent NumPy computation of DESIGN.md's formula, observation shapes and time-outs; its config
+(``EnvConfig``) and the baseline controllers (``buddy_warp.baselines``).
 
 One humanoid-pair environment of 4 worlds is built for the whole session (model building and the
 solver's kernels compile once), plus one small mixed pair (humanoid with Stretch).
@@ -11,18 +12,20 @@ import numpy as np
 import pytest
 import torch
 
-from buddy_warp import skeleton
+from buddy_warp import baselines, skeleton
 from buddy_warp.clip import InteractionClip
 from buddy_warp.correspondence import correspond
 from buddy_warp.eig import EmbeddedGraph
-from buddy_warp.env import InteractionEnv
+from buddy_warp.env import EnvConfig, InteractionEnv, RegulariserWeights, ResetNoise
 from buddy_warp.errors import BuddyError
 from buddy_warp.retarget import human_morphology_length
+from kernels.rewards import RewardWeights
 
 WORLDS = 4
 FPS = 30.0
 FRAMES = 90  # 3 s
 EPISODE_SECONDS = 1.0  # 60 policy steps, shorter than any clip remainder a reset can draw
+SHORT = EnvConfig(episode_seconds=EPISODE_SECONDS)
 
 
 def facing_pair_graph(frames: int = FRAMES) -> EmbeddedGraph:
@@ -41,12 +44,12 @@ def facing_pair_graph(frames: int = FRAMES) -> EmbeddedGraph:
 @pytest.fixture(scope="session")
 def env() -> InteractionEnv:
     torch.set_num_threads(1)
-    return InteractionEnv(("humanoid", "humanoid"), facing_pair_graph(), WORLDS, "cpu", seed=0, episode_seconds=EPISODE_SECONDS)
+    return InteractionEnv(("humanoid", "humanoid"), facing_pair_graph(), WORLDS, "cpu", seed=0, config=SHORT)
 
 
 @pytest.fixture(scope="session")
 def mixed_env() -> InteractionEnv:
-    return InteractionEnv(("humanoid", "stretch"), facing_pair_graph(), 2, "cpu", seed=1, episode_seconds=EPISODE_SECONDS)
+    return InteractionEnv(("humanoid", "stretch"), facing_pair_graph(), 2, "cpu", seed=1, config=SHORT)
 
 
 def zero_actions(env: InteractionEnv) -> list[torch.Tensor]:
@@ -152,6 +155,7 @@ def test_reset_with_a_mask_changes_only_the_masked_worlds(env):
     assert not torch.allclose(after_q[mask], before_q[mask])
 
 
+@pytest.mark.filterwarnings("ignore::buddy_warp.mujoco_c.MujocoWarning")  # the NaN: MuJoCo warns of it
 def test_nan_in_one_world_resets_that_world_and_leaves_the_others_as_without_it(env):
     env.reset()
     for _ in range(5):
@@ -270,7 +274,7 @@ def test_playing_the_neutral_trajectory_keeps_both_standing_and_reports_the_step
         if a == 1:  # demonstrator 1 faces -x: yaw by pi is the quaternion (0, 0, 1, 0)
             q[:, 3:7] = [0.0, 0.0, 1.0, 0.0]
         neutral.append(q)
-    played = env.play_trajectories((neutral[0], neutral[1]), start_frame=0)
+    played = baselines.play_trajectories(env, (neutral[0], neutral[1]), start_frame=0)
     steps = int(round(EPISODE_SECONDS * 60))
     assert tuple(played["r_ic"].shape) == (steps, WORLDS)
     assert played["alive"].all()
@@ -278,12 +282,13 @@ def test_playing_the_neutral_trajectory_keeps_both_standing_and_reports_the_step
     assert (played["r_ic"] > 0.3).all()  # standing where the demonstrators stand matches the root edge
 
 
+WARP = EnvConfig(episode_seconds=EPISODE_SECONDS, physics="mujoco_warp")
+
+
 def test_contact_buffers_hold_a_standing_go2ar_pair():
-    """A Go2Ar pair makes ~30 contacts a world standing: mujoco_warp's buffer is sized by the bodies'
-    contact capacities, so none are dropped (an overflow drops contacts arbitrarily, feet included)."""
-    env = InteractionEnv(
-        ("go2ar", "go2ar"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS, physics="mujoco_warp"
-    )
+    """A standing Go2Ar pair touches the ground with eight feet and more: mujoco_warp's buffer is sized
+    by the bodies' contact capacities, so none are dropped (an overflow drops contacts arbitrarily, feet included)."""
+    env = InteractionEnv(("go2ar", "go2ar"), facing_pair_graph(), 2, "cpu", seed=0, config=WARP)
     env.reset()
     for _ in range(20):
         env.step(zero_actions(env))
@@ -294,9 +299,7 @@ def test_contact_buffers_hold_a_standing_go2ar_pair():
 
 
 def test_buffer_usage_is_tracked_and_an_overflow_warns_once(capsys):
-    env = InteractionEnv(
-        ("stretch", "stretch"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS, physics="mujoco_warp"
-    )
+    env = InteractionEnv(("stretch", "stretch"), facing_pair_graph(), 2, "cpu", seed=0, config=WARP)
     env.reset()
     for _ in range(5):
         env.step(zero_actions(env))
@@ -305,10 +308,8 @@ def test_buffer_usage_is_tracked_and_an_overflow_warns_once(capsys):
     assert 0 < env.buffer_peak["rows"] <= usage["row_capacity"]
     assert "overflowed" not in capsys.readouterr().err
     # rows for two wheels, a caster and the joint limits do not fit in 8
-    small = InteractionEnv(
-        ("stretch", "stretch"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS,
-        solver_options={"njmax": 8}, physics="mujoco_warp",
-    )
+    config = EnvConfig(episode_seconds=EPISODE_SECONDS, solver_options={"njmax": 8}, physics="mujoco_warp")
+    small = InteractionEnv(("stretch", "stretch"), facing_pair_graph(), 2, "cpu", seed=0, config=config)
     small.reset()
     for _ in range(3):
         small.step(zero_actions(small))
@@ -322,7 +323,8 @@ def test_c_physics_reports_what_mujoco_warp_counts(capsys):
     the same standing pair, with no capacities, and warns of nothing."""
     counts = {}
     for physics in ("mujoco_c", "mujoco_warp"):
-        env = InteractionEnv(("stretch", "stretch"), facing_pair_graph(), 2, "cpu", seed=0, episode_seconds=EPISODE_SECONDS, physics=physics)
+        config = EnvConfig(episode_seconds=EPISODE_SECONDS, physics=physics)
+        env = InteractionEnv(("stretch", "stretch"), facing_pair_graph(), 2, "cpu", seed=0, config=config)
         assert env.physics == physics and (env.physics_core is not None) == (physics == "mujoco_c")
         env.reset()
         for _ in range(5):
@@ -335,8 +337,8 @@ def test_c_physics_reports_what_mujoco_warp_counts(capsys):
 
 
 def test_physics_choice_is_checked():
-    with pytest.raises(BuddyError, match="physics 'bullet'"):
-        InteractionEnv(("stretch", "stretch"), facing_pair_graph(), 1, "cpu", physics="bullet")
+    with pytest.raises(BuddyError, match="EnvConfig.physics: 'bullet'"):
+        EnvConfig(physics="bullet")
 
 
 def test_env_benchmark_writes_its_rows(tmp_path, capsys):
@@ -352,3 +354,156 @@ def test_env_benchmark_writes_its_rows(tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
         bench_env.main(["--agents", "stretch,dog"])
     assert stop.value.code == 2 and "unknown embodiment 'dog'" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- EnvConfig
+
+
+def test_env_config_round_trips_through_json():
+    import json
+
+    config = EnvConfig(
+        episode_seconds=2.5,
+        sim_dt=1.0 / 240.0,
+        decimation=4,
+        future_frames=(0, 5),
+        reward_weights=RewardWeights(w_l=3.0, w_far=0.25),
+        regulariser_weights=RegulariserWeights(w_torque=0.0, tilt_scale=0.5),
+        reset_noise=ResetNoise(joint=0.0, yaw=0.2, xy=0.01),
+        solver_options={"njmax": 96, "solver": "cg"},
+        physics="mujoco_warp",
+    )
+    text = json.dumps(config.to_dict())
+    back = EnvConfig.from_dict(json.loads(text))
+    assert back == config
+    assert back.future_frames == (0, 5) and back.reward_weights.w_ed == RewardWeights().w_ed
+    assert EnvConfig.from_dict(EnvConfig().to_dict()) == EnvConfig()
+
+
+def test_env_config_missing_keys_take_the_defaults():
+    assert EnvConfig.from_dict({}) == EnvConfig()
+    older = EnvConfig.from_dict({"episode_seconds": 3, "reward_weights": {"w_l": 1.5}})
+    assert older.episode_seconds == 3.0 and isinstance(older.episode_seconds, float)
+    assert older.reward_weights == RewardWeights(w_l=1.5)
+    assert older.reset_noise == ResetNoise() and older.physics == "auto"
+
+
+@pytest.mark.parametrize(
+    "d, key",
+    [
+        ({"episode_length": 5.0}, "unknown key.*episode_length"),
+        ({"reward_weights": {"w_x": 1.0}}, r"EnvConfig.reward_weights: unknown key.*w_x"),
+        ({"episode_seconds": -1.0}, "EnvConfig.episode_seconds: must be > 0"),
+        ({"sim_dt": "fast"}, "EnvConfig.sim_dt: expected a finite number"),
+        ({"decimation": 1.5}, "EnvConfig.decimation"),
+        ({"future_frames": [0, -3]}, "EnvConfig.future_frames"),
+        ({"reset_noise": {"yaw": -0.1}}, "EnvConfig.reset_noise.yaw: must be >= 0"),
+        ({"regulariser_weights": {"height_scale": 0.0}}, "EnvConfig.regulariser_weights.height_scale: must be > 0"),
+        ({"regulariser_weights": 3}, "EnvConfig.regulariser_weights: expected an object"),
+        ({"solver_options": {"bogus": 1}}, r"EnvConfig.solver_options: unknown SolverMuJoCo option.*bogus"),
+        ({"physics": "bullet"}, "EnvConfig.physics: 'bullet'"),
+    ],
+)
+def test_env_config_refuses_unknown_keys_and_bad_values_naming_them(d, key):
+    with pytest.raises(BuddyError, match=key):
+        EnvConfig.from_dict(d)
+    with pytest.raises(BuddyError, match=r"^runs/x/run.json: EnvConfig"):
+        EnvConfig.from_dict(d, source="runs/x/run.json")
+
+
+def test_the_env_takes_its_options_from_the_config(env):
+    assert env.config == SHORT and env.episode_steps == int(round(EPISODE_SECONDS / env.policy_dt))
+    assert env.policy_dt == pytest.approx(SHORT.sim_dt * SHORT.decimation)
+
+
+def test_reset_faces_the_heading_of_hips_and_shoulders_together():
+    """A demonstrator whose shoulders are turned against the hips: the agent faces the mean of the
+    two across-body directions (the heading the embedding uses), not the hips' alone."""
+    rest = skeleton.rest_positions()
+    twisted = rest.copy()
+    upper = [skeleton.JOINT_INDEX[n] for n in ("l_shoulder", "r_shoulder")]
+    pelvis = rest[skeleton.JOINT_INDEX["pelvis"]]
+    turn = np.deg2rad(40.0)
+    c, s = np.cos(turn), np.sin(turn)
+    for j in upper:
+        x, y = twisted[j, :2] - pelvis[:2]
+        twisted[j, :2] = pelvis[:2] + (c * x - s * y, s * x + c * y)
+    facing = rest * np.array([-1.0, -1.0, 1.0]) + np.array([1.2, 0.0, 0.0])
+    positions = np.stack([np.broadcast_to(twisted, (FRAMES, 22, 3)), np.broadcast_to(facing, (FRAMES, 22, 3))], axis=1)
+    clip = InteractionClip(positions.astype(np.float32), FPS, "twisted")
+    graph = EmbeddedGraph.from_edges(clip, np.zeros((FRAMES, 1, 2), np.int32))
+    env = InteractionEnv(("stretch", "stretch"), graph, 1, "cpu", seed=0, config=SHORT)
+    env.reset_to(0)
+
+    def forward(left: str, right: str) -> np.ndarray:  # (left - right) x up of one joint pair, in 3-D
+        return np.cross(twisted[skeleton.JOINT_INDEX[left]] - twisted[skeleton.JOINT_INDEX[right]], [0.0, 0.0, 1.0])
+
+    hips, shoulders = forward("l_hip", "r_hip"), forward("l_shoulder", "r_shoulder")
+    expected = np.arctan2(hips[1] + shoulders[1], hips[0] + shoulders[0])  # both pairs, by their widths
+    q = env.body_q[0, env.slots[0].root_body, 3:7].numpy().astype(np.float64)
+    x, y, z, w = q
+    got = np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+    assert abs(np.angle(np.exp(1j * (got - expected)))) < 1e-3
+    assert abs(np.angle(np.exp(1j * (got - np.arctan2(hips[1], hips[0]))))) > 0.1
+
+
+# ----------------------------------------------------------------------------- baselines
+
+
+def ramp_trajectories(env: InteractionEnv) -> list[np.ndarray]:
+    """Each agent's neutral coordinates with its first position-driven joint at 0.001 rad x frame."""
+    out = []
+    for slot in env.slots:
+        q = np.tile(slot.embodiment.neutral_joint_q.astype(np.float32), (env.num_frames, 1))
+        first = 7 + int(np.flatnonzero(~slot.embodiment.velocity_controlled)[0])
+        q[:, first] = 0.001 * np.arange(env.num_frames)
+        out.append(q)
+    return out
+
+
+def test_ik_controller_targets_the_trajectory_at_the_frame_each_step_ends_at(env):
+    traj = ramp_trajectories(env)
+    act, step = baselines.ik_controller(env, traj)
+    assert step == env.step_targets
+    obs = env.reset()
+    start = env.start_frame.numpy()
+    for s in range(4):
+        targets = act(obs)
+        # the step ends after s + 1 policy steps of 1/60 s: frame start + floor((s + 1) * 30 / 60)
+        expected = np.minimum(start + (s + 1) // 2, env.num_frames - 1)
+        for a in range(2):
+            np.testing.assert_array_equal(targets[a].numpy(), traj[a][expected])
+        obs, _, _, _ = step(targets)
+        slot = env.slots[0]
+        np.testing.assert_array_equal(env.target_q[:, slot.joint_coords].numpy(), traj[0][expected][:, 7:])
+    with pytest.raises(BuddyError, match="trajectory of agent 1 must be"):
+        baselines.ik_controller(env, (traj[0], traj[1][:-1]))
+
+
+def test_zero_controller_scores_as_explicit_zero_actions(env):
+    from buddy_warp.rl import evaluate_episodes
+
+    act, step = baselines.zero_controller(env)
+    assert step == env.step and [tuple(a.shape) for a in act(None)] == [(WORLDS, n) for n in env.action_dims]
+    env.seed(7)
+    ours = evaluate_episodes(env, act, 100, max_steps=6 * WORLDS, step=step)
+    env.seed(7)
+    explicit = evaluate_episodes(env, lambda obs: zero_actions(env), 100, max_steps=6 * WORLDS)
+    assert ours == explicit and ours["r_ic_per_step"] > 0
+
+
+def test_ik_trajectories_are_the_retargeted_coordinates_of_each_person():
+    from buddy_warp.embodiments import get_embodiment
+    from buddy_warp.retarget import ik_retarget
+
+    clip = facing_pair_graph(8).clip
+    bodies = (get_embodiment("stretch"), get_embodiment("humanoid"))
+    traj = baselines.ik_trajectories(clip, bodies)
+    assert [t.shape for t in traj] == [(8, bodies[0].coord_count), (8, bodies[1].coord_count)]
+    assert all(t.dtype == np.float32 for t in traj)
+    np.testing.assert_array_equal(traj[1], ik_retarget(clip, 1, bodies[1]))
+    # each root follows its person's pelvis (xy)
+    for a in range(2):
+        pelvis = clip.positions[:, a, skeleton.JOINT_INDEX["pelvis"], :2]
+        scale = bodies[a].morphology_length / human_morphology_length(clip.positions[:, a])
+        assert np.abs(traj[a][:, :2] - pelvis * scale).max() < 0.1

@@ -381,7 +381,7 @@ def policy_run(tmp_path_factory, short_scene_eig):
     import json
 
     from buddy_warp.eig import load_eig
-    from train.transfer import make_env, make_policy
+    from buddy_warp.pipeline import make_env, make_policy
 
     run = tmp_path_factory.mktemp("run")
     eig = load_eig(short_scene_eig)
@@ -419,7 +419,7 @@ def test_cli_exports_the_ik_baseline_through_the_simulator(capsys, tmp_path, sho
 
 
 def test_export_run_plays_the_runs_policy(policy_run):
-    from train.export import export_run
+    from buddy_warp.export.runs import export_run
 
     written = export_run(policy_run, progress=False)
     assert written == {"usd": policy_run / "export.usda", "rrd": policy_run / "export.rrd"}

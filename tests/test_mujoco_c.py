@@ -1,22 +1,25 @@
 """buddy_warp.mujoco_c: C MuJoCo's step inside SolverMuJoCo against mujoco_warp's own step of the
-same batch, thread-count independence, per-world resets, divergence and the attach contract."""
+same batch, that the replacement is what steps, the guard on Newton's solver, thread-count
+independence, per-world resets, divergence, MuJoCo's warnings and the attach contract."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from buddy_warp import cpu_fastpath, mujoco_c
+from buddy_warp import mujoco_c
+from buddy_warp.embodiments import get_embodiment
 from buddy_warp.errors import BuddyError
+from buddy_warp.world import build_world_batch
 
 DT = 1.0 / 120.0
 
 
 def batch(agents, worlds: int, physics: str, threads: int | None = None, sign: float = 1.0):
     """A batch whose PD targets are off the neutral pose (every joint moves), one offset per world."""
-    from bench.sim import _newton_batch
-
-    model, solver, s0, s1, control, world = _newton_batch(agents, worlds, fastpath=False, physics=physics, threads=threads)
+    b = build_world_batch((get_embodiment(agents[0]), get_embodiment(agents[1])), worlds, "cpu", physics, threads=threads)
+    model, solver, s0, s1, control, world = b.model, b.solver, b.state_0, b.state_1, b.control, b.world
+    assert b.physics == physics and (b.physics_core is not None) == (physics == "mujoco_c")
     target = control.joint_target_q.numpy().reshape(worlds, -1)
     pattern = 2 * (np.arange(target.shape[1]) % 2) - 1
     target += sign * 0.05 * pattern * (1.0 + 0.5 * np.arange(worlds))[:, None]
@@ -38,9 +41,8 @@ def joint_q(b) -> np.ndarray:
 def test_c_step_matches_mujoco_warps_step_of_the_same_batch(agents):
     finals, bodies = {}, {}
     for physics in ("mujoco_warp", "mujoco_c"):
-        with cpu_fastpath.stock():
-            b = batch(agents, 3, physics)
-            run(b, 30)
+        b = batch(agents, 3, physics)
+        run(b, 30)
         finals[physics] = joint_q(b)
         bodies[physics] = b["s"][0].body_q.numpy()
     moved = np.abs(finals["mujoco_c"] - b["model"].joint_q.numpy().reshape(3, -1)).max()
@@ -52,15 +54,58 @@ def test_c_step_matches_mujoco_warps_step_of_the_same_batch(agents):
 def test_the_step_takes_the_solvers_timestep():
     finals = {}
     for physics in ("mujoco_warp", "mujoco_c"):
-        with cpu_fastpath.stock():
-            b = batch(("stretch", "humanoid"), 2, physics)
-            run(b, 6)
-            run(b, 6, DT / 3)  # SolverMuJoCo sets the new dt on its model; the C batch must follow
+        b = batch(("stretch", "humanoid"), 2, physics)
+        run(b, 6)
+        run(b, 6, DT / 3)  # SolverMuJoCo sets the new dt on its model; the C batch must follow
         finals[physics] = joint_q(b)
     steady = batch(("stretch", "humanoid"), 2, "mujoco_c")
     run(steady, 12)
     assert np.abs(finals["mujoco_c"] - joint_q(steady)).max() > 1e-3  # the smaller steps did change the result
     np.testing.assert_allclose(finals["mujoco_c"], finals["mujoco_warp"], atol=1e-4)
+
+
+def test_the_attached_core_is_what_steps_not_mujoco_warp(monkeypatch):
+    """With mujoco_warp's own step made to fail, a mujoco_c batch still steps (and its core counts
+    every advance) while a mujoco_warp batch fails: attach really replaced the advance."""
+    import mujoco_warp
+
+    c, warp = batch(("stretch", "stretch"), 2, "mujoco_c"), batch(("stretch", "stretch"), 2, "mujoco_warp")
+    core = c["solver"]._mujoco_warp_step.core
+    advances = []
+    original = core.advance
+    monkeypatch.setattr(core, "advance", lambda: (advances.append(1), original())[1])
+
+    def mujoco_warp_step(*args, **kwargs):
+        raise AssertionError("mujoco_warp's step ran")
+
+    monkeypatch.setattr(mujoco_warp, "step", mujoco_warp_step)
+    before = joint_q(c)
+    run(c, 3)
+    assert len(advances) == 3
+    assert np.abs(joint_q(c) - before).max() > 1e-4  # and the state moved
+    with pytest.raises(AssertionError, match="mujoco_warp's step ran"):
+        run(warp, 1)
+
+
+def test_attach_refuses_a_solver_whose_step_no_longer_calls_the_replaced_method():
+    import newton
+
+    class Renamed:  # a later Newton whose step advances through another method
+        def _mujoco_warp_step(self):
+            pass
+
+        def step(self, state_in, state_out, control, contacts, dt):
+            self._advance_worlds()
+
+    class Removed:
+        def step(self, state_in, state_out, control, contacts, dt):
+            self._mujoco_warp_step()
+
+    with pytest.raises(BuddyError, match=f"Renamed of Newton {newton.__version__} step\\(\\) no longer calls _mujoco_warp_step"):
+        mujoco_c.attach(Renamed())
+    with pytest.raises(BuddyError, match=f"Removed of Newton {newton.__version__} has no method _mujoco_warp_step"):
+        mujoco_c.attach(Removed())
+    mujoco_c.check_solver_contract(newton.solvers.SolverMuJoCo)  # the pinned Newton passes
 
 
 def test_the_result_does_not_depend_on_the_threads():
@@ -88,6 +133,7 @@ def test_a_reset_world_restarts_like_a_fresh_one():
     assert np.abs(joint_q(used)[0] - joint_q(fresh)[0]).max() > 1e-3  # world 0 went on
 
 
+@pytest.mark.filterwarnings("ignore::buddy_warp.mujoco_c.MujocoWarning")
 def test_a_diverged_world_comes_back_as_nan_and_the_others_are_untouched():
     clean = batch(("humanoid", "humanoid"), 3, "mujoco_c")
     run(clean, 4)
@@ -102,6 +148,17 @@ def test_a_diverged_world_comes_back_as_nan_and_the_others_are_untouched():
     after = joint_q(b)
     assert np.isnan(after[1]).any()
     np.testing.assert_array_equal(after[[0, 2]], joint_q(clean)[[0, 2]])
+
+
+def test_mujoco_warnings_are_reported_and_no_log_file_is_written(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    b = batch(("humanoid", "humanoid"), 2, "mujoco_c")
+    q = b["s"][0].joint_q.numpy().reshape(2, -1)
+    q[0, 9] = np.nan  # C MuJoCo warns of a bad qpos
+    b["s"][0].joint_q.assign(q.reshape(-1))
+    with pytest.warns(mujoco_c.MujocoWarning, match="MuJoCo: Nan, Inf or huge value in QPOS"):
+        run(b, 1)
+    assert list(tmp_path.iterdir()) == []  # no MUJOCO_LOG.TXT
 
 
 def test_counts_are_the_contacts_and_rows_of_each_world():

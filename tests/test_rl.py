@@ -227,16 +227,14 @@ def test_transfer_cli_bad_input_is_one_line_and_exit_2(argv, capsys, tmp_path):
 
 def test_tiny_transfer_run_through_the_real_env_resumes_and_evaluates(tmp_path, monkeypatch):
     """Once, small: 2 worlds, 1 + 1 iterations of the CLI (the second by --resume), then the evaluation.
-    The graph is the labelled fallback so the test does not train the embedding."""
+    The graph is the placeholder graph so the test does not train the embedding."""
     import json
 
-    import scenes
     import train.transfer as transfer
-    from train.evaluate import evaluate_run
+    from buddy_warp.evaluation import evaluate_run
+    from buddy_warp.pipeline import placeholder_graph
 
-    monkeypatch.setattr(
-        transfer, "scene_eig", lambda scene, seed=0, progress=True: (transfer.fallback_eig(scenes.generate(scene, seed)), "fallback")
-    )
+    monkeypatch.setattr(transfer, "graph_for_clip", lambda clip, **kwargs: (placeholder_graph(clip), "placeholder"))
     out = tmp_path / "run"
     common = ["--scene", "circling", "--worlds", "2", "--out", str(out), "--no-eval", "--no-progress"]
     transfer.main([*common, "--iterations", "1"])
@@ -258,12 +256,15 @@ def test_tiny_transfer_run_through_the_real_env_resumes_and_evaluates(tmp_path, 
     for value in written["interaction_reward"].values():
         assert 0.0 <= value <= 1.0
     assert (out / "learning_curves.png").is_file()
+    # the run records the env's configuration, and the evaluation rebuilt the env from it
+    recorded = json.loads((out / "run.json").read_text())["env_config"]
+    assert recorded["episode_seconds"] == 5.0 and recorded["physics"] == "mujoco_c"
 
 
 def test_pretrained_low_level_loads_into_the_transfer_hierarchy_and_the_encoder_stays_behind(tmp_path):
     from buddy_warp.rl.modules import PrivilegedImitationPolicy
     from train.pretrain import save_low_level
-    from train.transfer import load_pretrained_low_levels
+    from buddy_warp.pipeline import load_pretrained_low_levels
 
     torch.manual_seed(0)
     pretrained = PrivilegedImitationPolicy("stretch", 2, 25, 9, 6, 68)

@@ -1,15 +1,19 @@
-"""Learn a scene's embedded interaction graph, or run the paper's ablation of it.
+"""Learn a scene's embedded interaction graph, ship the built-in scenes' graphs, or run the paper's ablation.
 
-    python -m train.embed --scene handshake --edges 4 --out runs/handshake
+    python -m train.embed --scene handshake --edges 4 --out runs/handshake [--rebuild]
+    python -m train.embed ship [--rebuild]
     python -m train.embed evaluate --scene handshake --out runs/ablation [--quick]
 
 The first writes ``DIR/eig.npz`` (edge 0 the root edge; per frame character 1's selection as
-(vertex of character 1, vertex of character 2)) and ``DIR/selected_edges.png``. ``evaluate``
-trains E0, E1, E4, E8, EF and ER with the same budget (``--seeds`` models each, default 3), rolls
-each out for 120 frames from 500 random starts, scores the world joint MSE (mean over the seeds),
-and writes ``DIR/ablation.json``, ``DIR/ablation.png`` and ``DIR/region_heatmap.png``.
-The decoder is the library's pretrained MVAE (trained and cached on first use) unless ``--mvae``
-names a checkpoint of ``python -m train.mvae``.
+(vertex of character 1, vertex of character 2)) and ``DIR/selected_edges.png``; the graph comes
+from ``buddy_warp.embedding.graph_for_clip`` with the transfer job's defaults (shipped with the
+package, else from the user cache, else built and cached; ``--rebuild`` builds anew). ``ship``
+writes the graphs of the built-in scenes (seed 0) into the package (``buddy_warp/assets/graphs``),
+after ``python -m train.mvae --ship``. ``evaluate`` trains E0, E1, E4, E8, EF and ER with the
+same budget (``--seeds`` models each, default 3), rolls each out for 120 frames from 500 random
+starts, scores the world joint MSE (mean over the seeds), and writes ``DIR/ablation.json``,
+``DIR/ablation.png`` and ``DIR/region_heatmap.png``. The decoder is the library MVAE (shipped, or
+trained on the scene library and cached) unless ``--mvae`` names a checkpoint of ``python -m train.mvae``.
 """
 
 from __future__ import annotations
@@ -39,16 +43,25 @@ def _common(p: argparse.ArgumentParser, out_default: str) -> None:
     p.add_argument("--iterations", type=int, default=None, help="embedding training iterations per model")
     p.add_argument("--seed", type=int, default=0, help="training seed")
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
-    p.add_argument("--threads", type=int, default=1,
-                   help="torch CPU threads (default 1: the models are small and extra threads mostly "
-                   "contend; 0: torch's choice)")
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m train.embed", description=__doc__.splitlines()[0],
-                                epilog="python -m train.embed evaluate --help: the ablation")
+                                epilog="python -m train.embed ship --help: the shipped graphs; "
+                                "python -m train.embed evaluate --help: the ablation")
     _common(p, "runs/embed")
-    p.add_argument("--edges", type=int, default=4, help="edges of the graph, the root edge included (default 4)")
+    p.add_argument("--edges", type=int, default=None,
+                   help="edges of the graph, the root edge included (default: the transfer job's, "
+                   "buddy_warp.embedding.DEFAULT_EDGES)")
+    p.add_argument("--rebuild", action="store_true", help="build the graph anew even if shipped or cached")
+    return p
+
+
+def build_ship_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m train.embed ship",
+                                description="Build the built-in scenes' graphs (seed 0, the default settings) "
+                                "with the shipped MVAE and write them into buddy_warp/assets/graphs.")
+    p.add_argument("--rebuild", action="store_true", help="build every graph anew even if shipped or cached")
     return p
 
 
@@ -63,7 +76,8 @@ def build_evaluate_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=120, help="frames per rollout (default 120)")
     p.add_argument("--seeds", type=int, default=3,
                    help="models trained per variant, with training seeds --seed, --seed+1, ...; the score "
-                   "is their mean (default 3: one model's score varies by tens of percent with the seed)")
+                   "is their mean (default 3: one model's score varies with the seed)")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads of the rollouts (default 1; 0: torch's choice)")
     return p
 
 
@@ -75,12 +89,20 @@ def _clip(args: argparse.Namespace) -> InteractionClip:
     return scenes.generate(args.scene, args.scene_seed)
 
 
+def _library_clips() -> list[InteractionClip]:
+    """Every clip of the scene library: the library MVAE's training set."""
+    import scenes
+
+    return [scenes.generate(scene, seed) for scene, seed in scenes.library()]
+
+
 def _mvae(args: argparse.Namespace):
+    """The checkpoint of ``--mvae``, else the library MVAE of the run's size (shipped, cached or trained)."""
     from buddy_warp.embedding.mvae import library_mvae, load_mvae
 
     if args.mvae is not None:
         return load_mvae(args.mvae, args.device)
-    return library_mvae(quick=args.quick, device=args.device)
+    return library_mvae(_library_clips(), quick=args.quick, device=args.device)
 
 
 def _check_counts(args: argparse.Namespace, names: tuple[str, ...]) -> None:
@@ -91,18 +113,33 @@ def _check_counts(args: argparse.Namespace, names: tuple[str, ...]) -> None:
 
 
 def fit(args: argparse.Namespace) -> None:
-    if args.edges < 1:
+    if args.edges is not None and args.edges < 1:
         raise BuddyError(f"--edges must be at least 1 (edge 0 is the root edge), got {args.edges}")
     _check_counts(args, ("iterations",))
     clip = _clip(args)
-    from buddy_warp.embedding.embed import build_eig
+    from buddy_warp.embedding import DEFAULT_EDGES, EmbedConfig, graph_for_clip
     from buddy_warp.embedding.plots import plot_selected_edges
 
-    eig = build_eig(clip, edges=args.edges, quick=args.quick, iterations=args.iterations, mvae=_mvae(args),
-                    device=args.device, seed=args.seed, progress=True)
+    config = EmbedConfig.quick() if args.quick else EmbedConfig()
+    if args.iterations is not None:
+        config.iterations = args.iterations
+    edges = DEFAULT_EDGES if args.edges is None else args.edges
+    eig, source = graph_for_clip(clip, edges=edges, seed=args.seed, rebuild=args.rebuild, mvae=_mvae(args),
+                                 config=config, device=args.device)
     eig.save(args.out / "eig.npz")
     plot_selected_edges(eig, args.out / "selected_edges.png")
-    print(f"wrote {args.out / 'eig.npz'} ({eig.num_frames} frames, {eig.num_edges} edges) and selected_edges.png")
+    print(f"wrote {args.out / 'eig.npz'} ({eig.num_frames} frames, {eig.num_edges} edges; {source}) "
+          "and selected_edges.png")
+
+
+def ship(args: argparse.Namespace) -> None:
+    import scenes
+
+    from buddy_warp.embedding import ship_graphs
+
+    clips = [scenes.generate(scene, 0) for scene in scenes.SCENE_NAMES]
+    for path, source in ship_graphs(clips, _library_clips(), rebuild=args.rebuild):
+        print(f"{path} ({source}, {path.stat().st_size / 1e3:.0f} kB)")
 
 
 def evaluate(args: argparse.Namespace) -> None:
@@ -140,15 +177,15 @@ def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["evaluate"]:
         args = build_evaluate_parser().parse_args(argv[1:])
-        command = evaluate
-    else:
-        args = build_parser().parse_args(argv)
-        command = fit
-    if args.threads > 0:
-        import torch
+        if args.threads > 0:
+            import torch
 
-        torch.set_num_threads(args.threads)
-    command(args)
+            torch.set_num_threads(args.threads)
+        evaluate(args)
+    elif argv[:1] == ["ship"]:
+        ship(build_ship_parser().parse_args(argv[1:]))
+    else:
+        fit(build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":

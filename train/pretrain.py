@@ -17,9 +17,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
+import scenes
+from buddy_warp import pipeline
 from buddy_warp.atomic import atomic_path
 from buddy_warp.clip import InteractionClip
+from buddy_warp.console import configure_output
+from buddy_warp.embodiments import EMBODIMENT_NAMES
 from buddy_warp.errors import BuddyError, report_errors
+from buddy_warp.mujoco_c import resolve_physics
+from buddy_warp.retarget import ik_retarget
 from buddy_warp.rl import OnPolicyRunner, PPOConfig, RunnerConfig
 from buddy_warp.rl.imitation import MotionImitationTask
 from buddy_warp.rl.modules import PrivilegedImitationPolicy
@@ -34,8 +40,6 @@ def library_clip(scene_names: list[str]) -> InteractionClip:
 
     Episodes that cross a junction see the reference jump once; they are a small share of the data.
     """
-    import scenes
-
     clips = [scenes.generate(name, 0) for name in scene_names]
     return InteractionClip(
         positions=np.concatenate([c.positions for c in clips]),
@@ -74,18 +78,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--verbose", action="store_true", help="show Warp's start-up and module-load messages")
     return p
 
 
 @report_errors
 def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
-    import scenes
-    from buddy_warp.embodiments import EMBODIMENT_NAMES
-    from buddy_warp.mujoco_c import resolve_physics
-    from train.transfer import check_args, fallback_eig, make_env, torch_threads
-
-    check_args(args)
+    configure_output(args.verbose)
+    pipeline.check_device(args.device)
+    if args.worlds < 1:
+        raise BuddyError(f"--worlds {args.worlds}: need at least one world")
+    if args.minutes is not None and not args.minutes > 0:
+        raise BuddyError(f"--minutes {args.minutes}: must be positive")
+    if args.iterations is not None and args.iterations < 1:
+        raise BuddyError(f"--iterations {args.iterations}: must be at least 1")
     if args.agent not in EMBODIMENT_NAMES:
         raise BuddyError(f"--agent: unknown embodiment {args.agent!r}; known: {', '.join(EMBODIMENT_NAMES)}")
     scene_names = list(scenes.SCENE_NAMES) if args.scenes is None else [s.strip() for s in args.scenes.split(",")]
@@ -96,15 +103,14 @@ def main(argv: list[str] | None = None) -> None:
     checkpoint = out / CHECKPOINT_NAME
     if checkpoint.is_file() and not args.resume:
         raise BuddyError(f"{out}: already holds a pretraining run; pass --resume or choose another --out")
-    torch.set_num_threads(torch_threads(resolve_physics("auto", args.device)))
+    torch.set_num_threads(pipeline.torch_threads(resolve_physics("auto", args.device)))
     torch.manual_seed(args.seed)
-    from buddy_warp.retarget import ik_retarget
 
     clip = library_clip(scene_names)
     print(f"retargeting {clip.num_frames} library frames to {args.agent} by IK", file=sys.stderr)
     reference = torch.as_tensor(np.stack([ik_retarget(clip, person, args.agent) for person in range(2)]))
     # the env needs a graph for its own bookkeeping; pretraining rewards tracking, not the graph
-    env = make_env((args.agent, args.agent), fallback_eig(clip), args.worlds, args.device, args.seed)
+    env = pipeline.make_env((args.agent, args.agent), pipeline.placeholder_graph(clip), args.worlds, args.device, args.seed)
     task = MotionImitationTask(env, reference)
     policy = PrivilegedImitationPolicy(
         args.agent, 2, task.proprio_dim, task.reference_dim, env.action_dims[0], task.critic_obs_dim

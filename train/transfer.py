@@ -1,12 +1,14 @@
 """Interaction transfer: PPO training of a pair of embodiments on a scene's embedded interaction graph.
 
-``python -m train.transfer --scene circling`` builds what it lacks (the scene's EIG, cached by the
-clip's content and the settings), trains the scene's default pair with the centralized hierarchical
-policy for a CPU-sized default budget, checkpoints every iteration (``--resume`` continues a killed
-run with nothing lost), writes ``metrics.csv`` and TensorBoard scalars (``tensorboard/``), then the
-evaluation (``evaluation.json``, learning curves) and the exports (``export.usda``, ``export.rrd``).
-``--eig FILE`` imitates a given graph (e.g. from ``train.embed``) instead of the scene's. Data-parallel with
-``torchrun --nproc_per_node=2 -m train.transfer ...`` (gloo on CPU, NCCL on GPUs); rank 0 writes.
+``python -m train.transfer --scene circling`` takes the scene's EIG (shipped with the package for the
+built-in scenes, else built once and cached; ``--rebuild-eig`` builds it anew), trains the scene's
+default pair with the centralized hierarchical policy for a CPU-sized default budget, checkpoints
+every iteration (``--resume`` continues a killed run with nothing lost), writes ``metrics.csv`` and
+TensorBoard scalars (``tensorboard/``), then the evaluation (``evaluation.json``, learning curves) and
+the exports (``export.usda``, ``export.rrd``). ``--eig FILE`` imitates a given graph (e.g. from
+``train.embed``) instead of the scene's. Data-parallel with ``torchrun --nproc_per_node=2 -m
+train.transfer ...`` (gloo on CPU, NCCL on GPUs); rank 0 writes. The run folder's contract is
+``buddy_warp.pipeline``'s.
 
 The training reward is the env's reward (r_ic plus its regularisers, early termination on falls)
 plus, unless ``--shaping 0``, the dense shaping of ``buddy_warp.rl.shaping``; the logged and
@@ -17,166 +19,34 @@ evaluated r_ic is always the env's own. The low level of each body starts from
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
-import os
 import sys
 import time
-from dataclasses import asdict
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
-import numpy as np
 import torch
 
-from buddy_warp.atomic import write_text_atomic
-from buddy_warp.eig import EmbeddedGraph, load_eig
+import scenes
+from buddy_warp import pipeline
+from buddy_warp.console import configure_output
+from buddy_warp.embedding import graph_for_clip
+from buddy_warp.env import EnvConfig
 from buddy_warp.errors import BuddyError, report_errors
-from buddy_warp.mujoco_c import PHYSICS, default_threads, resolve_physics
-from buddy_warp.rl import HierarchicalActorCritic, OnPolicyRunner, PolicyConfig, PPOConfig, RunnerConfig
-from buddy_warp.rl.runner import CHECKPOINT_NAME, rank, world_size
+from buddy_warp.evaluation import evaluate_run, summary_table
+from buddy_warp.export.runs import export_run
+from buddy_warp.mujoco_c import PHYSICS, resolve_physics
+from buddy_warp.rl import OnPolicyRunner, PolicyConfig, PPOConfig, RunnerConfig
+from buddy_warp.rl.runner import rank, world_size
 from buddy_warp.rl.shaping import ShapedInteractionReward
 
-DEFAULT_WORLDS = 512  # the CPU step cost is mostly per launch: 512 worlds step 3.7x faster per world than 64
-# Without --minutes/--iterations the whole command (EIG build where not cached, env build, training,
-# evaluation, exports) aims to finish in DEFAULT_TOTAL_MINUTES; training gets what the rest leaves.
+DEFAULT_WORLDS = 512
+# Without --minutes/--iterations the whole command (env build, training, evaluation, exports) aims
+# to finish in DEFAULT_TOTAL_MINUTES; training gets what the rest leaves.
 DEFAULT_TOTAL_MINUTES = 20.0
 EVALUATION_RESERVE_MINUTES = 3.0
 MIN_DEFAULT_TRAINING_MINUTES = 4.0
 EIG_EDGES = 4
 DEFAULT_SHAPING = 0.1
-RUN_NAME = "run.json"
-PRETRAINED_NAME = "low_level.pt"
-L_WRIST, R_WRIST = 20, 21
-
-
-def cache_dir() -> Path:
-    """``$BUDDY_WARP_CACHE`` or ``~/.cache/buddy_warp`` (shared with the embedding's cache)."""
-    return Path(os.environ.get("BUDDY_WARP_CACHE", Path.home() / ".cache" / "buddy_warp"))
-
-
-def parse_agents(text: str | None, scene: str) -> tuple[str, str]:
-    """``"A,B"`` -> two known embodiment names; ``None`` -> the scene's default pair."""
-    import scenes
-    from buddy_warp.embodiments import EMBODIMENT_NAMES
-
-    if text is None:
-        return tuple(scenes.default_agents(scene))  # type: ignore[return-value]
-    names = [n.strip() for n in text.split(",")]
-    if len(names) != 2 or not all(names):
-        raise BuddyError(f"--agents {text!r}: expected two embodiment names, e.g. stretch,stretch")
-    for name in names:
-        if name not in EMBODIMENT_NAMES:
-            raise BuddyError(f"--agents: unknown embodiment {name!r}; known: {', '.join(EMBODIMENT_NAMES)}")
-    return names[0], names[1]
-
-
-def check_scene(scene: str) -> None:
-    import scenes
-
-    if scene not in scenes.SCENE_NAMES:
-        raise BuddyError(f"--scene: unknown scene {scene!r}; known: {', '.join(scenes.SCENE_NAMES)}")
-
-
-def fallback_eig(clip) -> EmbeddedGraph:
-    """FALLBACK graph for when the embedding module is missing: the root edge plus, per frame, the
-    closest pair of wrists (one of each person). Not the learned EIG."""
-    pos = clip.positions
-    wrists = (L_WRIST, R_WRIST)
-    pairs = np.array([(i, j) for i in wrists for j in wrists], dtype=np.int32)  # [4, 2]
-    dist = np.linalg.norm(pos[:, 1, pairs[:, 1]] - pos[:, 0, pairs[:, 0]], axis=-1)  # [T, 4]
-    closest = pairs[dist.argmin(axis=1)]  # [T, 2]
-    edge_index = np.stack([np.zeros_like(closest), closest], axis=1)  # [T, 2, 2], edge 0 = root
-    return EmbeddedGraph.from_edges(clip, edge_index)
-
-
-def scene_eig(scene: str, seed: int = 0, progress: bool = True) -> tuple[EmbeddedGraph, str]:
-    """The scene's EIG, built once and cached by the clip's content hash and the settings.
-
-    Returns the graph and how it was made (``"build_eig"`` or ``"fallback-root-closest-wrists"``).
-    """
-    import scenes
-
-    clip = scenes.generate(scene, seed)
-    try:
-        from buddy_warp.embedding import EmbedConfig, build_eig
-    except ImportError:
-        build_eig = None
-    method = "build_eig" if build_eig is not None else "fallback-root-closest-wrists"
-    settings = {"fps": clip.fps, "scene": clip.scene, "edges": EIG_EDGES, "method": method}
-    if build_eig is not None:
-        settings["embed_config"] = repr(EmbedConfig())  # a changed embedding configuration rebuilds
-    digest = hashlib.sha1(np.ascontiguousarray(clip.positions).tobytes())
-    digest.update(json.dumps(settings, sort_keys=True).encode())
-    path = cache_dir() / f"eig-{scene}-{digest.hexdigest()[:16]}.npz"
-    if path.is_file():
-        return load_eig(path), method
-    if build_eig is not None:
-        print(f"building the {scene} EIG (once; cached in {path})", file=sys.stderr)
-        eig = build_eig(clip, edges=EIG_EDGES, progress=progress and rank() == 0)
-    else:
-        print(
-            "note: buddy_warp.embedding.build_eig is not available; using the FALLBACK graph "
-            "(root edge + closest wrist pair per frame)",
-            file=sys.stderr,
-        )
-        eig = fallback_eig(clip)
-    if rank() == 0:
-        eig.save(path)
-    return eig, method
-
-
-def given_eig(path: Path, scene: str) -> EmbeddedGraph:
-    """An EIG file given by the user, checked to be of ``scene``."""
-    if not path.is_file():
-        raise BuddyError(f"--eig {path}: no such file")
-    eig = load_eig(path)
-    if eig.clip.scene != scene:
-        raise BuddyError(f"--eig {path}: holds scene {eig.clip.scene!r}, not --scene {scene!r}")
-    return eig
-
-
-def torch_threads(physics: str) -> int:
-    """Torch threads of a training process: with mujoco_c, this process's share of the cores (the
-    physics and the PPO update take turns, and the update runs 1.4x faster on two cores); with
-    mujoco_warp one (Warp runs a CPU kernel on one thread; a second torch thread only contends)."""
-    return default_threads() if physics == "mujoco_c" else 1
-
-
-def make_env(agents: tuple[str, str], eig: EmbeddedGraph, worlds: int, device: str, seed: int, **kwargs: Any):
-    from buddy_warp.env import InteractionEnv
-
-    return InteractionEnv(agents=agents, eig=eig, num_worlds=worlds, device=device, seed=seed, **kwargs)
-
-
-def make_policy(env, agents: tuple[str, str], config: PolicyConfig | None = None) -> HierarchicalActorCritic:
-    """The hierarchy for ``env``: each low level reads its own body's proprioceptive prefix."""
-    from buddy_warp.rl.imitation import proprioceptive_dims
-
-    return HierarchicalActorCritic(
-        agents, env.obs_dims, env.action_dims, env.critic_obs_dim, config or PolicyConfig(), proprioceptive_dims(env)
-    )
-
-
-def default_pretrained_path(agent: str) -> Path:
-    return Path("runs") / f"pretrain-{agent}" / PRETRAINED_NAME
-
-
-def load_pretrained_low_levels(policy: HierarchicalActorCritic, paths: dict[str, Path]) -> list[str]:
-    """Load each morphology's pretrained low level (parameters, log-std, observation statistics)
-    where its file exists; returns one line per morphology saying what happened."""
-    lines = []
-    for name, low in policy.low_level.items():
-        path = paths.get(name)
-        if path is None or not path.is_file():
-            lines.append(f"{name}: no pretrained low level ({path}); training it from scratch")
-            continue
-        state = torch.load(path, map_location="cpu", weights_only=False)
-        if (state["obs_dim"], state["action_dim"], state["latent_dim"]) != (low.obs_dim, low.action_dim, low.latent_dim):
-            raise BuddyError(f"{path}: pretrained low level does not fit {name} (observation/action/latent sizes differ)")
-        low.load_state_dict(state["low_level"])
-        lines.append(f"{name}: loaded pretrained low level {path}")
-    return lines
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -200,16 +70,20 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default runs/pretrain-<agent>/low_level.pt where present)")
     p.add_argument("--shaping", type=float, default=DEFAULT_SHAPING,
                    help="weight of the training-only dense shaping of r_ic (buddy_warp.rl.shaping; 0: off)")
-    p.add_argument("--eig", default=None, help="an EIG file (eig.npz of train.embed) to imitate instead of "
-                   "building the scene's; its scene must match --scene")
+    eig = p.add_mutually_exclusive_group()
+    eig.add_argument("--eig", default=None, help="an EIG file (eig.npz of train.embed) to imitate instead of "
+                     "the scene's; its scene must match --scene")
+    eig.add_argument("--rebuild-eig", action="store_true", help="build the scene's EIG anew instead of using "
+                     "the shipped or cached one")
     p.add_argument("--eval-episodes", type=int, default=16, help="episodes per evaluated controller")
     p.add_argument("--no-eval", action="store_true", help="skip the final evaluation and exports")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--verbose", action="store_true", help="show Warp's start-up and module-load messages")
     return p
 
 
 def check_args(args: argparse.Namespace) -> None:
-    if getattr(args, "shaping", 0.0) < 0:
+    if args.shaping < 0:
         raise BuddyError(f"--shaping {args.shaping}: must not be negative")
     if args.worlds < 1:
         raise BuddyError(f"--worlds {args.worlds}: need at least one world")
@@ -217,138 +91,104 @@ def check_args(args: argparse.Namespace) -> None:
         raise BuddyError(f"--minutes {args.minutes}: must be positive")
     if args.iterations is not None and args.iterations < 1:
         raise BuddyError(f"--iterations {args.iterations}: must be at least 1")
-    if args.device not in ("cpu", "cuda") and not args.device.startswith("cuda:"):
-        raise BuddyError(f"--device {args.device!r}: expected cpu or cuda")
-    if args.device.startswith("cuda") and not torch.cuda.is_available():
-        raise BuddyError(f"--device {args.device}: CUDA is not available on this machine")
-    resolve_physics(getattr(args, "physics", "auto"), args.device)
+    if args.eval_episodes < 1:
+        raise BuddyError(f"--eval-episodes {args.eval_episodes}: need at least one episode")
+    pipeline.check_device(args.device)
+    resolve_physics(args.physics, args.device)
+    if args.scene not in scenes.SCENE_NAMES:
+        raise BuddyError(f"--scene: unknown scene {args.scene!r}; known: {', '.join(scenes.SCENE_NAMES)}")
 
 
-def init_distributed(device: str) -> str:
-    """Join the torchrun process group when launched by torchrun; returns this rank's device."""
-    if int(os.environ.get("WORLD_SIZE", "1")) <= 1:
-        return device
+def scene_graph(args: argparse.Namespace):
+    """(graph, where it came from): ``--eig FILE`` or the scene's (rank 0 first; the others then
+    read what it cached)."""
+    if args.eig is not None:
+        return pipeline.given_eig(Path(args.eig), args.scene), f"file {args.eig}"
+    clip = scenes.generate(args.scene, 0)
+
+    def build(progress: bool):
+        return graph_for_clip(clip, edges=EIG_EDGES, rebuild=args.rebuild_eig and rank() == 0, progress=progress)
+
+    if world_size() == 1:
+        return build(not args.no_progress)
     import torch.distributed as dist
 
-    backend = "nccl" if device.startswith("cuda") else "gloo"
-    dist.init_process_group(backend=backend)
-    if device.startswith("cuda"):
-        local = int(os.environ.get("LOCAL_RANK", "0"))
-        torch.cuda.set_device(local)
-        return f"cuda:{local}"
-    return device
+    if rank() == 0:
+        result = build(not args.no_progress)
+    dist.barrier()
+    if rank() != 0:
+        result = build(False)
+    return result
 
 
 @report_errors
 def main(argv: list[str] | None = None) -> None:
     started = time.monotonic()
     args = build_parser().parse_args(argv)
+    configure_output(args.verbose)
     check_args(args)
-    check_scene(args.scene)
-    agents = parse_agents(args.agents, args.scene)
-    out = Path(args.out or f"runs/{args.scene}-{agents[0]}-{agents[1]}")
-    checkpoint = out / CHECKPOINT_NAME
-    if checkpoint.is_file() and not args.resume:
-        raise BuddyError(f"{out}: already holds a run; pass --resume to continue it or choose another --out")
+    agents = pipeline.parse_agents(args.agents, scenes.default_agents(args.scene))
+    folder = pipeline.RunFolder(Path(args.out or f"runs/{args.scene}-{agents[0]}-{agents[1]}"))
+    resuming = args.resume and folder.checkpoint_path.is_file()
+    if folder.checkpoint_path.is_file() and not args.resume:
+        raise BuddyError(f"{folder.path}: already holds a run; pass --resume to continue it or choose another --out")
+    previous = pipeline.resumed_run(folder, args.scene, agents) if resuming else None
     physics = resolve_physics(args.physics, args.device)
-    torch.set_num_threads(torch_threads(physics))
-    device = init_distributed(args.device)
+    torch.set_num_threads(pipeline.torch_threads(physics))
+    device = pipeline.init_distributed(args.device)
     torch.manual_seed(args.seed)  # the same initial parameters on every rank (rank 0's are broadcast anyway)
     seed = args.seed + 1000 * rank()
 
-    if args.eig is not None:
-        eig, eig_method = given_eig(Path(args.eig), args.scene), f"file {args.eig}"
-    elif world_size() > 1:
-        import torch.distributed as dist
-
-        # rank 0 builds (or reads) the cached EIG first; the others then read the cache
-        if rank() == 0:
-            eig, eig_method = scene_eig(args.scene)
-        dist.barrier()
-        if rank() != 0:
-            eig, eig_method = scene_eig(args.scene, progress=False)
+    eig, eig_origin = scene_graph(args)
+    if previous is not None:
+        env_config, policy_config = folder.env_config(), folder.policy_config()
     else:
-        eig, eig_method = scene_eig(args.scene)
-    env = make_env(agents, eig, args.worlds, device, seed, physics=physics)
+        env_config, policy_config = replace(EnvConfig(), physics=physics), PolicyConfig()
+    env = pipeline.make_env(agents, eig, args.worlds, device, seed, env_config)
     if args.shaping > 0:
         env = ShapedInteractionReward(env, args.shaping)
-    policy = make_policy(env, agents)
+    policy = pipeline.make_policy(env, agents, policy_config)
     iterations, minutes = args.iterations, args.minutes
-    if args.resume and checkpoint.is_file() and iterations is None and minutes is None:
+    if previous is not None and iterations is None and minutes is None:
         # a resumed run without a new budget finishes the budget it was started with
-        budget = torch.load(checkpoint, map_location="cpu", weights_only=False)["run"].get("budget", {})
-        iterations, minutes = budget.get("iterations"), budget.get("minutes")
+        iterations, minutes = previous["budget"].get("iterations"), previous["budget"].get("minutes")
     if iterations is None and minutes is None:
-        spent = (time.monotonic() - started) / 60.0
-        minutes = round(max(MIN_DEFAULT_TRAINING_MINUTES, DEFAULT_TOTAL_MINUTES - EVALUATION_RESERVE_MINUTES - spent), 2)
-        if world_size() > 1:
-            import torch.distributed as dist
-
-            agreed = torch.tensor(minutes, device=device)
-            dist.broadcast(agreed, src=0)  # every rank must stop at the same iteration
-            minutes = float(agreed)
-    run_info = {
-        "scene": args.scene,
-        "agents": list(agents),
-        "worlds_per_process": args.worlds,
-        "processes": world_size(),
-        "seed": args.seed,
-        "device": args.device,
-        "physics": env.physics,
-        "eig": eig_method,
-        "budget": {"iterations": iterations, "minutes": minutes},
-        "shaping": args.shaping,
-        "policy_config": asdict(PolicyConfig()),
-        "ppo_config": asdict(PPOConfig()),
-        "metrics": "metrics.csv and TensorBoard scalars in tensorboard/",
-    }
+        minutes = pipeline.agreed_minutes(
+            max(MIN_DEFAULT_TRAINING_MINUTES, DEFAULT_TOTAL_MINUTES - EVALUATION_RESERVE_MINUTES - (time.monotonic() - started) / 60.0),
+            device,
+        )
+    info = pipeline.run_info(
+        args.scene, agents, eig_origin, env_config, policy_config, PPOConfig(),
+        worlds_per_process=args.worlds, processes=world_size(), seed=args.seed, device=args.device,
+        physics=env.physics, budget={"iterations": iterations, "minutes": minutes}, shaping=args.shaping,
+    )  # fmt: skip
     runner = OnPolicyRunner(
-        env, policy, PPOConfig(), RunnerConfig(iterations=iterations, minutes=minutes, seed=seed, extra=run_info),
-        out_dir=out if rank() == 0 else None, device=device,
+        env, policy, PPOConfig(), RunnerConfig(iterations=iterations, minutes=minutes, seed=seed, extra=info),
+        out_dir=folder.path if rank() == 0 else None, device=device,
     )
-    if args.resume and checkpoint.is_file():
-        previous = torch.load(checkpoint, map_location="cpu", weights_only=False)["run"]
-        if previous.get("scene") != args.scene or previous.get("agents") != list(agents):
-            raise BuddyError(
-                f"{checkpoint}: holds {previous.get('scene')} with {previous.get('agents')}, not {args.scene} "
-                f"with {list(agents)}; choose another --out"
-            )
-        runner.load(checkpoint)
-        print(f"resuming {out} at iteration {runner.iteration}", file=sys.stderr)
+    if resuming:
+        runner.load(folder.checkpoint_path)
+        info["low_level"] = previous.get("low_level", [])
+        print(f"resuming {folder.path} at iteration {runner.iteration}", file=sys.stderr)
     else:
         if args.resume:
-            print(f"note: {out} holds no checkpoint; starting a new run", file=sys.stderr)
-        if args.pretrained:
-            files = [Path(p) for p in args.pretrained.split(",")]
-            paths = {}
-            for path in files:
-                if not path.is_file():
-                    raise BuddyError(f"--pretrained {path}: no such file")
-                paths[torch.load(path, map_location="cpu", weights_only=False)["agent"]] = path
-        else:
-            paths = {name: default_pretrained_path(name) for name in set(agents)}
-        run_info["low_level"] = load_pretrained_low_levels(policy, paths)
+            print(f"note: {folder.path} holds no checkpoint; starting a new run", file=sys.stderr)
+        files = [Path(p) for p in args.pretrained.split(",")] if args.pretrained else None
+        info["low_level"] = pipeline.load_pretrained_low_levels(policy, pipeline.pretrained_paths(files, agents))
         if rank() == 0:
-            for line in run_info["low_level"]:
+            for line in info["low_level"]:
                 print(line, file=sys.stderr)
     if rank() == 0:
-        out.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(out / RUN_NAME, json.dumps(run_info, indent=2) + "\n")
-        eig.save(out / "eig.npz")
-        print(f"training {agents[0]} + {agents[1]} on {args.scene} ({eig_method} EIG, {env.num_worlds} worlds x "
-              f"{world_size()} process(es)); metrics: {out / 'metrics.csv'}, tensorboard --logdir {out}", file=sys.stderr)
+        folder.write(info, eig)
+        print(f"training {agents[0]} + {agents[1]} on {args.scene} (EIG: {eig_origin}; {env.num_worlds} worlds x "
+              f"{world_size()} process(es)) into {folder.path}", file=sys.stderr)
     runner.learn(progress=not args.no_progress)
-    if world_size() > 1:
-        import torch.distributed as dist
-
-        dist.barrier()
-        dist.destroy_process_group()
+    pipeline.finish_distributed()
     if rank() != 0 or args.no_eval:
         return
-    from train.evaluate import evaluate_run, export_run
-
-    evaluate_run(out, episodes=args.eval_episodes, json_path=out / "evaluation.json", device=args.device)
-    export_run(out)
+    report = evaluate_run(folder.path, episodes=args.eval_episodes, device=args.device)
+    written = export_run(folder.path, device=args.device, progress=not args.no_progress)
+    print(pipeline.finished_run_message(folder, report, summary_table(report), written))
 
 
 if __name__ == "__main__":

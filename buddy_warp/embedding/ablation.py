@@ -6,8 +6,8 @@ seeds, then rolled out autoregressively for ``frames`` frames from the same ``st
 frames: both characters predicted together, each step's graph built from the predicted world poses.
 The score is the mean squared error of all 2 x 22 world joint positions (m^2) against the
 demonstration, per rollout frame (the curve) and averaged over the frames, starts and seeds (the
-number). One model's score varies by tens of percent with its training seed, so a single seed does
-not rank the variants. Kept besides: the median over the rollouts (a few diverging rollouts can
+number). One model's score varies with its training seed, so a single seed does not rank the
+variants. Kept besides: the median over the rollouts (a few diverging rollouts can
 dominate the mean), and the score split into its parts, ``local`` (each character's body pose in its
 own root frame) and ``root`` (where the pelvis is): the world score is mostly root drift.
 
@@ -57,8 +57,8 @@ class AblationConfig:
     starts: int = 500
     frames: int = 120
     seed: int = 0
-    #: training seeds per variant (EmbedConfig.seed + 0, 1, ...): one model's rollout MSE varies by
-    #: tens of percent from seed to seed, more than most gaps between the variants
+    #: training seeds per variant (EmbedConfig.seed + 0, 1, ...): one model's rollout MSE varies
+    #: from seed to seed, by more than most gaps between the variants
     seeds: int = 3
     chunk: int = 250
 

@@ -12,9 +12,9 @@ the predicted world joint positions (m^2; the root state carries its gradient al
 root drift is trained against: the rollout score is dominated by it, while the root deltas are 3 of
 the 69 pose numbers), plus ``consistency`` (lambda) times the graph consistency
 (``graph_consistency``: the expected variance over the batch's frames of each head's one-hot pick,
-1 - sum_e pbar_e^2). lambda = 0.001 against a reconstruction term that is a mean over the 69 pose
-numbers (the paper's lambda on a sum would be ~0.07); with 0.01 or 0.1 every head kept one edge
-for the whole clip, with 0 the picks changed from frame to frame (handshake, --quick, measured).
+1 - sum_e pbar_e^2). lambda is small because the reconstruction term is a mean over the 69 pose
+numbers, not the paper's sum: too large a lambda keeps every head on one edge for the whole clip,
+none lets the picks change from frame to frame.
 
 The selection's schedule (``set_selection_schedule``): the Gumbel-softmax temperature falls
 exponentially from ``tau`` to ``tau_end``; before ``hard_from`` of the iterations the heads feed
@@ -30,6 +30,8 @@ gradients reach the selection through the attention weights.
 
 The EIG's edges at frame t are character 1's selection on the demonstration (eval mode: argmax,
 no noise), written as (vertex of character 1, vertex of character 2); edge 0 is the root edge.
+Training runs under ``reproducible_torch``: the same seed, MVAE and versions give the same graph
+on any thread count.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from buddy_warp.eig import EmbeddedGraph
 from buddy_warp.errors import BuddyError
 from buddy_warp.embedding.mvae import MVAE, library_mvae, sampling_probability
 from buddy_warp.embedding.pose import encode_sequence, integrate
+from buddy_warp.embedding.reproducible import reproducible_torch, seeded_generator
 from buddy_warp.embedding.selector import (
     GraphVariant,
     InteractionPredictor,
@@ -78,9 +81,8 @@ class EmbedConfig:
 
     @classmethod
     def quick(cls) -> "EmbedConfig":
-        # no world-position term: with it the small quick models diverged in more rollouts (4 of 18
-        # models against 1 of 18, handshake, 3 seeds; measured before the predictions were clamped
-        # to the clip's pose range)
+        """Small models and a short training; without the world-position term, which made the small
+        models' rollouts diverge more often."""
         return cls(iterations=300, hidden=64, key_dim=16, world_weight=0.0)
 
     # The scheduled-sampling schedule reads these names (shared with MVAEConfig).
@@ -117,14 +119,14 @@ def clip_tensors(clip: InteractionClip, mvae: MVAE, device: str = "cpu") -> Clip
 
 def predict_both(
     predictor: InteractionPredictor, pose: torch.Tensor, positions: torch.Tensor, root_xy: torch.Tensor,
-    yaw: torch.Tensor,
+    yaw: torch.Tensor, generator: torch.Generator | None = None,
 ) -> tuple[torch.Tensor, Selection | None]:
     """One step for both characters. pose [B, 2, 69] normalised, positions [B, 2, 22, 3], root_xy
     [B, 2, 2], yaw [B, 2] -> (next poses [B, 2, 69] normalised, selection over the 2B characters,
-    character-major within each frame)."""
+    character-major within each frame). ``generator`` draws the selection's training noise."""
     B = pose.shape[0]
     graph = character_frame_graph(positions, root_xy, yaw)
-    pred, selection = predictor(pose.reshape(2 * B, -1), graph.reshape(2 * B, *graph.shape[2:]))
+    pred, selection = predictor(pose.reshape(2 * B, -1), graph.reshape(2 * B, *graph.shape[2:]), generator)
     return pred.reshape(B, 2, -1), selection
 
 
@@ -134,8 +136,8 @@ def graph_consistency(selection: Selection, batch: int) -> torch.Tensor:
     variance sum_e Var_t = 1 - sum_e pbar_e^2, pbar the mean of p over the frames; averaged over the
     heads and the two characters. It is 0 when a head always picks the same edge and largest (1 -
     1/484) for a flat attention. (The variance of the softmax vectors themselves, or of the
-    straight-through one-hots, is smallest for a flat attention, and its gradient drove every
-    score to the same value: measured, the top probability stayed at ~0.002 of 484 edges.)"""
+    straight-through one-hots, is smallest for a flat attention, so its gradient drives every score
+    to the same value.)"""
     soft = selection.soft[:, 1:].reshape(batch, 2, -1, selection.soft.shape[-1])
     return (1.0 - (soft.mean(0) ** 2).sum(-1)).mean()
 
@@ -154,12 +156,20 @@ def train_embedding(
     clip: InteractionClip, variant: GraphVariant, mvae: MVAE, config: EmbedConfig, device: str = "cpu",
     progress: bool = True,
 ) -> tuple[InteractionPredictor, list[dict]]:
-    """Fit the edge selection and graph encoder of ``variant`` on ``clip``; the MVAE decoder stays fixed."""
+    """Fit the edge selection and graph encoder of ``variant`` on ``clip``; the MVAE decoder stays fixed.
+    Reproducible: runs under ``reproducible_torch(config.seed)``."""
+    with reproducible_torch(config.seed):
+        return _train_embedding(clip, variant, mvae, config, device, progress)
+
+
+def _train_embedding(
+    clip: InteractionClip, variant: GraphVariant, mvae: MVAE, config: EmbedConfig, device: str, progress: bool
+) -> tuple[InteractionPredictor, list[dict]]:
     data = clip_tensors(clip, mvae, device)
     if data.num_frames < config.horizon + 2:
         raise BuddyError(f"{clip.source}: {data.num_frames} frames, need at least {config.horizon + 2} to train")
-    torch.manual_seed(config.seed)
     rng = random.Random(config.seed)
+    sampler = seeded_generator(config.seed, device)
     predictor = InteractionPredictor(
         variant, mvae.decoder, mvae.config.latent, config.hidden, config.key_dim, seed=config.seed, tau=config.tau
     ).to(device)
@@ -189,7 +199,7 @@ def train_embedding(
         for s in range(config.horizon):
             frame = starts + s + 1
             target = data.poses[frame]
-            pred, selection = predict_both(predictor, pose, positions, root_xy, yaw)
+            pred, selection = predict_both(predictor, pose, positions, root_xy, yaw, sampler)
             recon = recon + ((pred - target) ** 2).mean()
             # the prediction placed in the world from the current (possibly predicted) root state;
             # the root state keeps its gradient, so drift over the horizon is trained against
@@ -198,7 +208,7 @@ def train_embedding(
             if selection is not None and selection.hard.shape[1] > 1:
                 variance = variance + graph_consistency(selection, config.batch)
             # scheduled sampling per sample: go on from the prediction, or from the demonstration's state
-            use_pred = torch.rand(config.batch, 1, device=device) < p_sample
+            use_pred = torch.rand(config.batch, 1, generator=sampler, device=device) < p_sample
             pose = torch.where(use_pred[..., None], pred, target)
             root_xy = torch.where(use_pred[..., None], pred_root, data.root_xy[frame])
             yaw = torch.where(use_pred, pred_yaw, data.yaw[frame])
@@ -230,27 +240,23 @@ def demonstration_selection(predictor: InteractionPredictor, data: ClipTensors, 
 def build_eig(
     clip: InteractionClip,
     edges: int = 4,
-    quick: bool = False,
-    iterations: int | None = None,
+    config: EmbedConfig | None = None,
     mvae: MVAE | None = None,
     device: str = "cpu",
-    seed: int = 0,
     progress: bool = True,
 ) -> EmbeddedGraph:
     """Learn the embedded interaction graph of ``clip`` with ``edges`` edges (edge 0 the root edge).
 
-    Uses ``mvae`` or else the library's pretrained MVAE (trained once, then cached; see
-    ``mvae.library_mvae``). ``quick`` uses the small configurations; ``iterations`` overrides the
-    embedding's training budget. Edges per frame are character 1's selection.
+    ``config`` is the embedding's training (default ``EmbedConfig()``); ``mvae`` the decoder
+    (default the shipped library MVAE, ``mvae.library_mvae()``). Edges per frame are character 1's
+    selection. Always builds; ``buddy_warp.embedding.graph_for_clip`` looks the graph up first.
     """
     if edges < 1:
         raise BuddyError(f"--edges must be at least 1 (edge 0 is the root edge), got {edges}")
-    config = EmbedConfig.quick() if quick else EmbedConfig()
-    config.seed = seed
-    if iterations is not None:
-        config.iterations = iterations
+    config = EmbedConfig() if config is None else config
     if mvae is None:
-        mvae = library_mvae(quick=quick, device=device, progress=progress)
+        mvae = library_mvae(device=device, progress=progress)
     predictor, _ = train_embedding(clip, GraphVariant(f"E{edges}", "learned", edges), mvae, config, device, progress)
-    selection = demonstration_selection(predictor, clip_tensors(clip, mvae, device))
+    with reproducible_torch(config.seed):
+        selection = demonstration_selection(predictor, clip_tensors(clip, mvae, device))
     return EmbeddedGraph.from_edges(clip, world_edge_index(selection[:, 0], character=0))

@@ -11,6 +11,12 @@ Training minimises reconstruction (sum of squares over the 69 normalised dimensi
 scheduled sampling: teacher forcing for the first ``teacher_fraction`` of the steps, then a linear
 ramp of the probability of feeding the model's own prediction back as the next input, then fully
 autoregressive rollouts. Only the decoder is used after training (by the embedding module).
+
+The library MVAE (``library_mvae``) is trained on clips its caller hands in (the library knows no
+scene package); it is keyed by its configuration and a digest of those clips and looked up shipped
+with the package, then in the user cache, else trained (see ``buddy_warp.embedding.store``).
+Training runs under ``reproducible_torch``: the same seed and versions give the same weights on any
+thread count.
 """
 
 from __future__ import annotations
@@ -28,8 +34,11 @@ from torch import nn
 from tqdm import tqdm
 
 from buddy_warp.atomic import atomic_path
+from buddy_warp.clip import InteractionClip
 from buddy_warp.errors import BuddyError
 from buddy_warp.embedding.pose import POSE_DIM, encode_sequence
+from buddy_warp.embedding.reproducible import reproducible_torch, seeded_generator
+from buddy_warp.embedding import store
 
 
 @dataclass
@@ -50,7 +59,7 @@ class MVAEConfig:
 
     @classmethod
     def quick(cls) -> "MVAEConfig":
-        """A small model that trains in about a minute on one CPU core."""
+        """A small model with a short training."""
         return cls(hidden=128, experts=4, steps=600, batch=64, rollout=4)
 
 
@@ -176,17 +185,39 @@ class PoseWindows:
             raise BuddyError(f"no training window of {self.length + 1} frames: every clip is too short")
 
     def sample(self, batch: int, rng: random.Random) -> torch.Tensor:
+        """[batch, length + 1, 69] windows at random starts drawn from ``rng``."""
         picks = [self.starts[rng.randrange(len(self.starts))] for _ in range(batch)]
         return torch.stack([self.sequences[i][t : t + self.length + 1] for i, t in picks])
 
 
-def sequences_from_clips(clips: list) -> list[torch.Tensor]:
+def sequences_from_clips(clips: list[InteractionClip]) -> list[torch.Tensor]:
     """Every person of every clip ([T, 2, 22, 3] positions) -> pose sequences [T, 69]."""
     return [encode_sequence(clip.positions[:, person])[0] for clip in clips for person in range(2)]
 
 
+def mvae_key(config: MVAEConfig, clips: list[InteractionClip]) -> str:
+    """What a trained MVAE is a function of: its configuration and its training clips (16 hex digits)."""
+    digest = hashlib.sha1(json.dumps(asdict(config), sort_keys=True).encode())
+    for clip in clips:
+        digest.update(clip.scene.encode())
+        digest.update(np.float64(clip.fps).tobytes())
+        digest.update(np.ascontiguousarray(clip.positions, dtype=np.float32).tobytes())
+    return digest.hexdigest()[:16]
+
+
+def model_digest(model: nn.Module) -> str:
+    """A digest of a model's parameters and buffers (16 hex digits): two models with the same
+    digest compute the same function."""
+    digest = hashlib.sha1()
+    for name, tensor in sorted(model.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()[:16]
+
+
 def save_checkpoint(
-    path: Path, model: MVAE, optimiser: torch.optim.Optimizer, step: int, history: list, rng: random.Random
+    path: Path, model: MVAE, optimiser: torch.optim.Optimizer, step: int, history: list, rng: random.Random,
+    sampler: torch.Generator,
 ) -> None:
     """Everything a resumed run needs to continue exactly as an uninterrupted one (random states too)."""
     version, state, gauss = rng.getstate()
@@ -199,18 +230,32 @@ def save_checkpoint(
                 "step": step,
                 "history": history,
                 "python_rng": [version, list(state), gauss],
-                "torch_rng": torch.get_rng_state(),
+                "torch_rng": sampler.get_state(),
             },
             tmp,
         )
 
 
+def save_model(path: str | os.PathLike, model: MVAE, key: str) -> Path:
+    """The trained model alone (no optimiser: what is shipped), with its ``mvae_key``."""
+    path = Path(path)
+    state = {name: tensor.detach().cpu().clone() for name, tensor in model.state_dict().items()}
+    with atomic_path(path, suffix=".pt") as tmp:
+        torch.save({"config": asdict(model.config), "model": state, "key": key, "step": model.config.steps}, tmp)
+    return path
+
+
 def load_mvae(path: str | os.PathLike, device: str = "cpu") -> MVAE:
-    """The trained MVAE of a checkpoint written by ``train_mvae``."""
-    state = _read_checkpoint(Path(path), device)
+    """The trained MVAE of a checkpoint written by ``train_mvae`` or a model file of ``save_model``."""
+    state = _read(Path(path), device, {"config", "model"})
     model = MVAE(MVAEConfig(**state["config"])).to(device)
     model.load_state_dict(state["model"])
     return model.eval()
+
+
+def model_key(path: str | os.PathLike) -> str | None:
+    """The ``mvae_key`` a model file was saved with (None for a training checkpoint)."""
+    return _read(Path(path), "cpu", {"config", "model"}).get("key")
 
 
 def checkpoint_config(path: str | os.PathLike) -> MVAEConfig:
@@ -219,15 +264,18 @@ def checkpoint_config(path: str | os.PathLike) -> MVAEConfig:
 
 
 def _read_checkpoint(path: Path, device: str) -> dict:
+    return _read(path, device, {"config", "model", "optimiser", "step", "python_rng", "torch_rng"})
+
+
+def _read(path: Path, device: str, required: set[str]) -> dict:
     if not path.is_file():
         raise BuddyError(f"{path}: no such checkpoint")
     try:
         state = torch.load(path, map_location=device, weights_only=True)
     except Exception as exc:  # torch raises many types for a corrupt or foreign file
         raise BuddyError(f"{path}: not a readable MVAE checkpoint ({exc})") from None
-    required = {"config", "model", "optimiser", "step", "python_rng", "torch_rng"}
     if not isinstance(state, dict) or not required <= state.keys():
-        raise BuddyError(f"{path}: not an MVAE checkpoint (missing config, model, optimiser, step or random states)")
+        raise BuddyError(f"{path}: not an MVAE checkpoint (missing {', '.join(sorted(required))})")
     return state
 
 
@@ -242,10 +290,19 @@ def train_mvae(
     """Train (or, with ``resume``, continue training) an MVAE on pose sequences [T_i, 69].
 
     Writes ``checkpoint`` atomically every ``config.checkpoint_every`` steps and at the end.
-    Returns the model and the loss history (one dict per logged step).
+    Returns the model and the loss history (one dict per logged step). Reproducible: runs under
+    ``reproducible_torch(config.seed)``.
     """
-    torch.manual_seed(config.seed)
+    with reproducible_torch(config.seed):
+        return _train_mvae(sequences, config, checkpoint, resume, device, progress)
+
+
+def _train_mvae(
+    sequences: list[torch.Tensor], config: MVAEConfig, checkpoint: str | os.PathLike | None, resume: bool,
+    device: str, progress: bool,
+) -> tuple[MVAE, list[dict]]:
     rng = random.Random(config.seed)
+    sampler = seeded_generator(config.seed, device)
     model = MVAE(config).to(device)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
     step, history = 0, []
@@ -257,7 +314,7 @@ def train_mvae(
         step, history = int(state["step"]), list(state.get("history", []))
         version, rng_state, gauss = state["python_rng"]
         rng.setstate((version, tuple(rng_state), gauss))
-        torch.set_rng_state(state["torch_rng"])
+        sampler.set_state(state["torch_rng"])
     else:
         model.fit_normaliser(torch.cat(sequences).to(device))
     windows = PoseWindows([s.to(device) for s in sequences], config.rollout)
@@ -265,7 +322,7 @@ def train_mvae(
     bar = tqdm(total=config.steps, initial=step, desc="mvae", disable=not progress, dynamic_ncols=True)
     while step < config.steps:
         batch = model.normalise(windows.sample(config.batch, rng))
-        loss, terms = rollout_loss(model, batch, sampling_probability(step, config))
+        loss, terms = rollout_loss(model, batch, sampling_probability(step, config), sampler)
         optimiser.zero_grad()
         loss.backward()
         nn.utils.clip_grad_norm_(model.parameters(), 10.0)
@@ -275,38 +332,35 @@ def train_mvae(
         bar.update(1)
         bar.set_postfix(recon=f"{terms['recon']:.3f}", kl=f"{terms['kl']:.2f}")
         if path is not None and (step % config.checkpoint_every == 0 or step == config.steps):
-            save_checkpoint(path, model, optimiser, step, history, rng)
+            save_checkpoint(path, model, optimiser, step, history, rng, sampler)
     bar.close()
     return model.eval(), history
 
 
-def library_clips() -> list:
-    """Every clip of the scene library (``scenes.library()``)."""
-    import scenes  # the data layer; imported here so the model code works without it
+def library_mvae(
+    clips: list[InteractionClip] | None = None, quick: bool = False, device: str = "cpu", progress: bool = True,
+    use_shipped: bool = True,
+) -> MVAE:
+    """The MVAE pretrained on every person of ``clips`` (the caller's training set).
 
-    return [scenes.generate(scene, seed) for scene, seed in scenes.library()]
-
-
-def cache_dir() -> Path:
-    """Where pretrained models are kept: ``$BUDDY_WARP_CACHE`` or ``~/.cache/buddy_warp``."""
-    return Path(os.environ.get("BUDDY_WARP_CACHE", Path.home() / ".cache" / "buddy_warp"))
-
-
-def library_mvae(quick: bool = False, device: str = "cpu", progress: bool = True) -> MVAE:
-    """The MVAE pretrained on every person of every library clip, trained once and cached.
-
-    The cache key covers the configuration and the library's data, so a changed library retrains.
+    Looked up in order: the model shipped with the package (``store.SHIPPED_MVAE``; unless not
+    ``use_shipped``), used when its key (configuration and data digest, ``mvae_key``) matches, or,
+    without ``clips``, when its configuration does; then the user cache
+    (``store.cache_dir()/mvae-<key>.pt``); else trained on ``clips`` and cached (a half-trained
+    cache entry resumes).
     """
     config = MVAEConfig.quick() if quick else MVAEConfig()
-    clips = library_clips()
-    digest = hashlib.sha1(json.dumps(asdict(config), sort_keys=True).encode())
-    for clip in clips:
-        digest.update(clip.scene.encode())
-        digest.update(np.ascontiguousarray(clip.positions).tobytes())
-    path = cache_dir() / f"mvae-{digest.hexdigest()[:16]}.pt"
-    if path.exists():
-        state = torch.load(path, map_location=device, weights_only=True)
-        if int(state["step"]) >= config.steps:
-            return load_mvae(path, device)
+    key = mvae_key(config, clips) if clips is not None else None
+    shipped = store.SHIPPED_MVAE
+    if use_shipped and shipped.is_file():
+        state = _read(shipped, device, {"config", "model", "key"})
+        if state["key"] == key or (key is None and state["config"] == asdict(config)):
+            return load_mvae(shipped, device)
+    if clips is None:
+        raise BuddyError(f"{shipped}: no shipped MVAE of this configuration; hand in the clips to train it on "
+                         "(python -m train.mvae --ship makes the shipped one)")
+    path = store.cache_dir() / f"mvae-{key}.pt"
+    if path.exists() and int(_read_checkpoint(path, device)["step"]) >= config.steps:
+        return load_mvae(path, device)
     model, _ = train_mvae(sequences_from_clips(clips), config, path, resume=True, device=device, progress=progress)
     return model

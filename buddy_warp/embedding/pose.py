@@ -9,10 +9,10 @@ A pose at frame t is the 69-vector ``[dx, dy, dyaw, L_t]``:
   ``dyaw``: the heading change from t-1 to t (radians, wrapped to [-pi, pi)). Frame 0 repeats
   frame 1's root deltas.
 
-The heading is the direction perpendicular to the left-right axis of the hips plus shoulders, in
-the ground plane (+X for the rest T-pose). A predicted pose is turned back into world positions by
-integrating the root deltas from the previous frame's root (``integrate``): this is how rollouts
-of both characters are placed in the world to build their interaction graph.
+The heading is ``buddy_warp.quat.person_heading`` (hips plus shoulders; +X for the rest T-pose).
+A predicted pose is turned back into world positions by integrating the root deltas from the
+previous frame's root (``integrate``): this is how rollouts of both characters are placed in the
+world to build their interaction graph.
 """
 
 from __future__ import annotations
@@ -22,30 +22,15 @@ import math
 import numpy as np
 import torch
 
-from buddy_warp.skeleton import JOINT_INDEX, NUM_JOINTS
+from buddy_warp.quat import person_heading, rotate_z
+from buddy_warp.skeleton import NUM_JOINTS
 
 POSE_DIM = 3 + 3 * NUM_JOINTS
-_L_HIP, _R_HIP = JOINT_INDEX["l_hip"], JOINT_INDEX["r_hip"]
-_L_SHOULDER, _R_SHOULDER = JOINT_INDEX["l_shoulder"], JOINT_INDEX["r_shoulder"]
 
 
-def heading(positions: torch.Tensor) -> torch.Tensor:
-    """Heading angle about +Z of poses [..., 22, 3] -> [...] (radians; 0 faces +X)."""
-    across = (positions[..., _L_HIP, :2] - positions[..., _R_HIP, :2]) + (
-        positions[..., _L_SHOULDER, :2] - positions[..., _R_SHOULDER, :2]
-    )
-    # forward = across x up = (across_y, -across_x)
-    return torch.atan2(-across[..., 0], across[..., 1])
-
-
-def rotate_z(xy: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
-    """Rotate the first two components of vectors [..., >=2] about +Z by ``angle`` (broadcast
-    against [...])."""
-    c = torch.cos(angle)
-    s = torch.sin(angle)
-    x, y = xy[..., 0], xy[..., 1]
-    rotated = torch.stack([c * x - s * y, s * x + c * y], dim=-1)
-    return torch.cat([rotated, xy[..., 2:]], dim=-1)
+def _rotate(xy: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
+    """Rotate vectors [..., >=2] about +Z by ``angle`` (broadcast against [...])."""
+    return rotate_z(xy, torch.cos(angle), torch.sin(angle))
 
 
 def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
@@ -55,7 +40,7 @@ def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
 def to_local(positions: torch.Tensor, root_xy: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
     """World positions [..., n, 3] into the frame of a root (ground point root_xy [..., 2], yaw [...])."""
     offset = torch.cat([root_xy, torch.zeros_like(root_xy[..., :1])], dim=-1)[..., None, :]
-    return rotate_z(positions - offset, -yaw[..., None])
+    return _rotate(positions - offset, -yaw[..., None])
 
 
 def encode_sequence(positions: torch.Tensor | np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -65,9 +50,9 @@ def encode_sequence(positions: torch.Tensor | np.ndarray) -> tuple[torch.Tensor,
     """
     pos = torch.as_tensor(np.asarray(positions), dtype=torch.float32)
     root_xy = pos[:, 0, :2]
-    yaw = heading(pos)
+    yaw = person_heading(pos)
     local = to_local(pos, root_xy, yaw).reshape(pos.shape[0], -1)
-    delta = rotate_z(root_xy[1:] - root_xy[:-1], -yaw[:-1])
+    delta = _rotate(root_xy[1:] - root_xy[:-1], -yaw[:-1])
     dyaw = wrap_angle(yaw[1:] - yaw[:-1])[:, None]
     root = torch.cat([delta, dyaw], dim=-1)
     root = torch.cat([root[:1], root], dim=0)
@@ -82,10 +67,10 @@ def integrate(
     pose [..., 69] (frame t+1), root_xy [..., 2] and yaw [...] of frame t ->
     (world positions [..., 22, 3], root_xy [..., 2], yaw [...]) of frame t+1.
     """
-    next_root = root_xy + rotate_z(pose[..., :2], yaw)
+    next_root = root_xy + _rotate(pose[..., :2], yaw)
     next_yaw = yaw + pose[..., 2]
     local = pose[..., 3:].reshape(pose.shape[:-1] + (NUM_JOINTS, 3))
-    world = rotate_z(local, next_yaw[..., None])
+    world = _rotate(local, next_yaw[..., None])
     world = world + torch.cat([next_root, torch.zeros_like(next_root[..., :1])], dim=-1)[..., None, :]
     return world, next_root, next_yaw
 
@@ -93,5 +78,5 @@ def integrate(
 def decode_local(pose: torch.Tensor, root_xy: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
     """World positions [..., 22, 3] of a pose [..., 69] whose own root is at root_xy, yaw (no integration)."""
     local = pose[..., 3:].reshape(pose.shape[:-1] + (NUM_JOINTS, 3))
-    world = rotate_z(local, yaw[..., None])
+    world = _rotate(local, yaw[..., None])
     return world + torch.cat([root_xy, torch.zeros_like(root_xy[..., :1])], dim=-1)[..., None, :]

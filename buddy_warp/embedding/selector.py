@@ -110,8 +110,8 @@ class EdgeSelector(nn.Module):
     the (normalised) pose; the key of edge e an MLP of its own standardised 6-D feature and its
     standardised length, plus a learned embedding of its index (each edge encoded on its own). The
     score scale ``log_scale`` and the per-head edge bias ``prior`` are learned: with the plain
-    ``1/sqrt(key_dim)`` scale and Adam steps of ~lr per iteration the scores stayed within ~0.1 of each
-    other over the whole training (a near uniform attention over 484 edges), so nothing was selected.
+    ``1/sqrt(key_dim)`` scale and Adam steps of about the learning rate per iteration, the scores stay
+    close to each other over the whole training (a near uniform attention over 484 edges).
 
     Head h > 0 picks one edge among those not already taken by head 0..h-1 of the same sample
     (sequential sampling without replacement: k heads give k distinct edges). Training mode adds
@@ -152,8 +152,11 @@ class EdgeSelector(nn.Module):
         dot = torch.einsum("nhd,ned->nhe", q_last, hidden) + (q @ (last.bias[:, None] + self.edge_embedding.T))
         return dot * (self.log_scale.exp() / math.sqrt(self.key_dim)) + self.prior[:learned]
 
-    def forward(self, pose: torch.Tensor, graph: torch.Tensor) -> tuple[torch.Tensor, Selection]:
-        """pose [N, 69], graph [N, 484, 7] -> (attention [N, heads, 484], Selection); see the class doc."""
+    def forward(
+        self, pose: torch.Tensor, graph: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, Selection]:
+        """pose [N, 69], graph [N, 484, 7] -> (attention [N, heads, 484], Selection); see the class doc.
+        ``generator`` draws the Gumbel noise of training mode."""
         N = pose.shape[0]
         root = torch.zeros(N, 1, NUM_EDGES, dtype=graph.dtype, device=graph.device)
         root[:, 0, ROOT_EDGE] = 1.0
@@ -161,7 +164,8 @@ class EdgeSelector(nn.Module):
             return root, Selection(torch.zeros(N, 1, dtype=torch.long, device=graph.device), root, root)
         logits = self.logits(pose, graph)
         if self.training and self.noise_scale > 0.0:
-            uniform = torch.rand_like(logits).clamp(1e-9, 1.0 - 1e-9)
+            uniform = torch.rand(logits.shape, generator=generator, dtype=logits.dtype, device=logits.device)
+            uniform = uniform.clamp(1e-9, 1.0 - 1e-9)
             logits = logits - self.noise_scale * torch.log(-torch.log(uniform))
         relaxed = self.training and not self.hard
         taken = root[:, 0] > 0
@@ -188,8 +192,7 @@ class InteractionPredictor(nn.Module):
     pretrained decoder is frozen. The predicted (normalised) pose is clamped to the range of the
     clip's poses widened by ``pose_margin`` times that range on either side (``fit_pose_range``;
     unbounded until fitted): a rollout whose inputs leave everything the model was trained on
-    otherwise grows without bound (world errors of 1e4 m^2 were measured), while the clamp keeps
-    every pose a body could have.
+    otherwise grows without bound, while the clamp keeps every pose a body could have.
     """
 
     def __init__(self, variant: GraphVariant, decoder: nn.Module, latent: int, hidden: int, key_dim: int,
@@ -238,8 +241,11 @@ class InteractionPredictor(nn.Module):
         self.pose_low.copy_(low - pad)
         self.pose_high.copy_(high + pad)
 
-    def forward(self, pose: torch.Tensor, graph: torch.Tensor) -> tuple[torch.Tensor, Selection | None]:
-        """pose [N, 69] normalised, graph [N, 484, 6] raw -> (next pose [N, 69] normalised, selection)."""
+    def forward(
+        self, pose: torch.Tensor, graph: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, Selection | None]:
+        """pose [N, 69] normalised, graph [N, 484, 6] raw -> (next pose [N, 69] normalised, selection);
+        ``generator`` draws the selection's training noise."""
         selection = None
         mode = self.variant.mode
         raw = graph
@@ -252,7 +258,7 @@ class InteractionPredictor(nn.Module):
             features = graph[:, self.fixed_edges].reshape(pose.shape[0], -1)
         else:
             length = (raw[..., :3].norm(dim=-1, keepdim=True) - self.length_mean) / self.length_std
-            attention, selection = self.selector(pose, torch.cat([graph, length], -1))
+            attention, selection = self.selector(pose, torch.cat([graph, length], -1), generator)
             features = torch.einsum("nhe,nef->nhf", attention, graph).reshape(pose.shape[0], -1)
         z = self.graph_encoder(torch.cat([pose, features], -1))
         pred = self.decoder(pose, z)

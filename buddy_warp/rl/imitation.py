@@ -19,7 +19,8 @@ from __future__ import annotations
 import torch
 
 from buddy_warp.embodiments import ROOT_COORDS
-from buddy_warp.env import InteractionEnv, rotate_z, yaw_of
+from buddy_warp.env import InteractionEnv
+from buddy_warp.quat import rotate_z, yaw_of
 
 
 def proprioceptive_dims(env: InteractionEnv) -> tuple[int, int]:
@@ -54,8 +55,8 @@ class MotionImitationTask:
         self.obs_dims = (self.proprio_dim + self.reference_dim,) * 2
         self.action_dims = env.action_dims
         self.critic_obs_dim = sum(self.obs_dims)
-        self._position = env._per_agent[0]["position"]  # [A] 1 where the dof is position-driven
-        self._neutral = env._per_agent[0]["neutral_q"][ROOT_COORDS:]
+        self._position = env.position_driven(0)  # [A] 1 where the dof is position-driven
+        self._neutral = env.neutral_joint_q(0)[ROOT_COORDS:]
 
     def _reference_joints(self, a: int, frames: torch.Tensor) -> torch.Tensor:
         """Target joint positions of character a at frames [W, F] -> [W, F, A] (0 for wheels)."""

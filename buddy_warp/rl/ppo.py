@@ -21,9 +21,10 @@ from buddy_warp.rl.storage import RolloutStorage
 
 @dataclass
 class PPOConfig:
-    """PPO hyper-parameters; the defaults suit a few hundred parallel worlds at 30 Hz control."""
+    """PPO hyper-parameters; the defaults suit a few hundred parallel worlds (docs/results.md has the
+    runs they were chosen on)."""
 
-    steps_per_iteration: int = 24  # 12k transitions per iteration at 512 worlds
+    steps_per_iteration: int = 24
     epochs: int = 5
     minibatches: int = 2
     gamma: float = 0.99
@@ -36,9 +37,8 @@ class PPOConfig:
     value_coef: float = 1.0
     entropy_coef: float = 0.0
     learning_rate: float = 3e-4
-    # 0.02: with 0.01 the per-minibatch schedule held the learning rate at 4e-5..2e-4, too little motion
-    # for a CPU budget of ~60 iterations; at 0.02 it stays near 1e-3 (circling, two Stretch robots,
-    # 8 min: r_ic 0.0883 at 0.02 with 2 minibatches, 0.0859 at 0.01 with 4; both one run each)
+    # a looser target than the usual 0.01: the per-minibatch schedule otherwise holds the learning
+    # rate far below its start, too little motion for a short CPU budget
     desired_kl: float = 0.02
     min_learning_rate: float = 1e-5
     max_learning_rate: float = 1e-2

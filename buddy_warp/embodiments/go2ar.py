@@ -1,0 +1,50 @@
+"""The Go2Ar: a Unitree Go2-class quadruped (12 hinges) with a six-hinge ARX5-class arm on its back
+(``assets/go2ar.xml``).
+"""
+
+from __future__ import annotations
+
+from buddy_warp.embodiments.embodiment import Embodiment, EndEffector, GraphVertex
+from buddy_warp.embodiments.mjcf import ASSET_DIR
+
+
+def go2ar() -> Embodiment:
+    """The Go2Ar, its graph vertices on the trunk, the legs' joints and feet, and the arm."""
+    legs = []
+    for leg in ("FL", "FR", "RL", "RR"):
+        legs += [
+            GraphVertex(f"{leg}_hip", f"{leg}_hip", (0.0, 0.0, 0.0), "trunk"),
+            GraphVertex(f"{leg}_thigh", f"{leg}_thigh", (0.0, 0.0, 0.0), f"{leg}_hip"),
+            GraphVertex(f"{leg}_knee", f"{leg}_calf", (0.0, 0.0, 0.0), f"{leg}_thigh"),
+            GraphVertex(f"{leg}_foot", f"{leg}_calf", (-0.002, 0.0, -0.213), f"{leg}_knee"),
+        ]
+    return Embodiment(
+        name="go2ar",
+        description="Unitree Go2-class quadruped (12 hinges) with a 6-hinge ARX5-class arm on its back",
+        root_body="trunk",
+        vertices=(
+            GraphVertex("trunk", "trunk", (0.0, 0.0, 0.0), None),
+            GraphVertex("spine", "trunk", (0.12, 0.0, 0.057), "trunk"),
+            GraphVertex("head", "trunk", (0.285, 0.0, 0.01), "spine"),
+            *legs,
+            GraphVertex("arm_base", "arm_link1", (0.0, 0.0, 0.0), "trunk"),
+            GraphVertex("arm_shoulder", "arm_link2", (0.0, 0.0, 0.0), "arm_base"),
+            GraphVertex("arm_elbow", "arm_link3", (0.0, 0.0, 0.0), "arm_shoulder"),
+            # No vertex at the wrist pitch: the tool and wrist stack (0.28 m) play the human forearm.
+            GraphVertex("gripper", "arm_link6", (0.185, 0.0, 0.0), "arm_elbow"),
+        ),
+        end_effectors=(
+            EndEffector("head", "head"),
+            EndEffector("gripper", "hand"),
+            EndEffector("FL_foot", "foot"),
+            EndEffector("FR_foot", "foot"),
+            EndEffector("RL_foot", "foot"),
+            EndEffector("RR_foot", "foot"),
+        ),
+        fall_height=0.15,
+        nominal_mass=18.3,
+        action_scale={"default": 0.8},
+        mjcf=(ASSET_DIR / "go2ar.xml").read_text,
+        contact_capacity=48,
+        constraint_capacity=160,
+    )

@@ -1,0 +1,339 @@
+"""The transfer pipeline that every entry point shares: bodies and devices checked, the env and the
+policy built, and the run folder written and read back.
+
+A run folder (``runs/<scene>-<A>-<B>/`` by default) holds:
+
+- ``run.json``: what the run is (scene, agents, seed, device, physics, where its graph came from, its
+  budget) and how it was built: the env's options (``env_config``, an ``EnvConfig``), the policy's
+  and PPO's configurations. Evaluation, export, resume and playback rebuild the env from it, so a
+  run is rebuilt as it was trained, not with today's defaults (a run written before ``env_config``
+  was recorded is rebuilt with the defaults).
+- ``eig.npz``: the embedded interaction graph the run imitates.
+- ``checkpoint.pt``, ``metrics.csv``, ``tensorboard/``: written by ``buddy_warp.rl.OnPolicyRunner``.
+- ``evaluation.json``, ``learning_curves.png``, ``export.usda``, ``export.rrd``: written at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from buddy_warp.atomic import write_text_atomic
+from buddy_warp.eig import EmbeddedGraph, load_eig
+from buddy_warp.embodiments import EMBODIMENT_NAMES
+from buddy_warp.env import EnvConfig, InteractionEnv
+from buddy_warp.errors import BuddyError
+from buddy_warp.mujoco_c import default_threads, resolve_physics
+from buddy_warp.rl import HierarchicalActorCritic, PolicyConfig
+from buddy_warp.rl.imitation import proprioceptive_dims
+from buddy_warp.rl.runner import CHECKPOINT_NAME
+from buddy_warp.skeleton import JOINT_INDEX
+
+RUN_NAME = "run.json"
+EIG_NAME = "eig.npz"
+EVALUATION_NAME = "evaluation.json"
+PRETRAINED_NAME = "low_level.pt"
+
+
+def parse_agents(text: str | None, default: tuple[str, str]) -> tuple[str, str]:
+    """``"A,B"`` -> two known embodiment names; ``None`` -> ``default`` (e.g. a scene's pair)."""
+    if text is None:
+        return default[0], default[1]
+    names = [n.strip() for n in text.split(",")]
+    if len(names) != 2 or not all(names):
+        raise BuddyError(f"--agents {text!r}: expected two embodiment names, e.g. stretch,stretch")
+    for name in names:
+        if name not in EMBODIMENT_NAMES:
+            raise BuddyError(f"--agents: unknown embodiment {name!r}; known: {', '.join(EMBODIMENT_NAMES)}")
+    return names[0], names[1]
+
+
+def check_device(device: str) -> str:
+    """``device`` if it is ``cpu`` or an available CUDA device; a BuddyError otherwise."""
+    if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
+        raise BuddyError(f"--device {device!r}: expected cpu or cuda")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise BuddyError(f"--device {device}: CUDA is not available on this machine")
+    return device
+
+
+def torch_threads(physics: str) -> int:
+    """Torch threads of a training process. With mujoco_c the physics and the PPO update take turns,
+    so the update gets this process's share of the cores; with mujoco_warp one (Warp runs a CPU
+    kernel on one thread, and a second torch thread only contends with it)."""
+    return default_threads() if physics == "mujoco_c" else 1
+
+
+def placeholder_graph(clip) -> EmbeddedGraph:
+    """A graph for envs that are not rewarded by it (low-level pretraining): the root edge plus,
+    per frame, the closest pair of wrists (one of each person). Not a learned EIG."""
+    pos = clip.positions
+    wrists = (JOINT_INDEX["l_wrist"], JOINT_INDEX["r_wrist"])
+    pairs = np.array([(i, j) for i in wrists for j in wrists], dtype=np.int32)  # [4, 2]
+    dist = np.linalg.norm(pos[:, 1, pairs[:, 1]] - pos[:, 0, pairs[:, 0]], axis=-1)  # [T, 4]
+    closest = pairs[dist.argmin(axis=1)]  # [T, 2]
+    edge_index = np.stack([np.zeros_like(closest), closest], axis=1)  # [T, 2, 2], edge 0 = root
+    return EmbeddedGraph.from_edges(clip, edge_index)
+
+
+def make_env(
+    agents: tuple[str, str],
+    eig: EmbeddedGraph,
+    worlds: int,
+    device: str,
+    seed: int,
+    config: EnvConfig | None = None,
+    physics_threads: int | None = None,
+) -> InteractionEnv:
+    """The env of a pair on ``eig``: ``worlds`` worlds on ``device``, built with ``config``."""
+    return InteractionEnv(
+        agents=agents, eig=eig, num_worlds=worlds, device=device, seed=seed, config=config or EnvConfig(),
+        physics_threads=physics_threads,
+    )
+
+
+def make_policy(env: Any, agents: tuple[str, str], config: PolicyConfig | None = None) -> HierarchicalActorCritic:
+    """The hierarchy for ``env``: each low level reads its own body's proprioceptive prefix."""
+    return HierarchicalActorCritic(
+        agents, env.obs_dims, env.action_dims, env.critic_obs_dim, config or PolicyConfig(), proprioceptive_dims(env)
+    )
+
+
+def default_pretrained_path(agent: str) -> Path:
+    """Where ``train.pretrain`` writes a body's low level by default."""
+    return Path("runs") / f"pretrain-{agent}" / PRETRAINED_NAME
+
+
+def pretrained_paths(files: list[Path] | None, agents: tuple[str, str]) -> dict[str, Path]:
+    """Morphology -> pretrained low-level file: the given ``files`` (each names its morphology), or
+    the default path of each agent's."""
+    if not files:
+        return {name: default_pretrained_path(name) for name in set(agents)}
+    paths = {}
+    for path in files:
+        if not path.is_file():
+            raise BuddyError(f"--pretrained {path}: no such file")
+        paths[torch.load(path, map_location="cpu", weights_only=False)["agent"]] = path
+    return paths
+
+
+def load_pretrained_low_levels(policy: HierarchicalActorCritic, paths: dict[str, Path]) -> list[str]:
+    """Load each morphology's pretrained low level (parameters, log-std, observation statistics)
+    where its file exists; returns one line per morphology saying what happened."""
+    lines = []
+    for name, low in policy.low_level.items():
+        path = paths.get(name)
+        if path is None or not path.is_file():
+            lines.append(f"{name}: no pretrained low level ({path}); training it from scratch")
+            continue
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        if (state["obs_dim"], state["action_dim"], state["latent_dim"]) != (low.obs_dim, low.action_dim, low.latent_dim):
+            raise BuddyError(f"{path}: pretrained low level does not fit {name} (observation/action/latent sizes differ)")
+        low.load_state_dict(state["low_level"])
+        lines.append(f"{name}: loaded pretrained low level {path}")
+    return lines
+
+
+def init_distributed(device: str) -> str:
+    """Join the torchrun process group when launched by torchrun (gloo on CPUs, NCCL on GPUs);
+    returns this rank's device."""
+    if int(os.environ.get("WORLD_SIZE", "1")) <= 1:
+        return device
+    import torch.distributed as dist
+
+    backend = "nccl" if device.startswith("cuda") else "gloo"
+    dist.init_process_group(backend=backend)
+    if device.startswith("cuda"):
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        torch.cuda.set_device(local)
+        return f"cuda:{local}"
+    return device
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    """A transfer run's folder (see the module docstring)."""
+
+    path: Path
+
+    @property
+    def info_path(self) -> Path:
+        return self.path / RUN_NAME
+
+    @property
+    def eig_path(self) -> Path:
+        return self.path / EIG_NAME
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.path / CHECKPOINT_NAME
+
+    def write(self, info: dict[str, Any], eig: EmbeddedGraph) -> None:
+        """Write ``run.json`` and ``eig.npz`` (atomically)."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(self.info_path, json.dumps(info, indent=2) + "\n")
+        eig.save(self.eig_path)
+
+    def check(self, need_checkpoint: bool = True) -> None:
+        """A BuddyError unless the folder holds a run (``run.json``, ``eig.npz``, a checkpoint)."""
+        if not self.path.is_dir():
+            raise BuddyError(f"--run {self.path}: no such folder")
+        names = (RUN_NAME, EIG_NAME) + ((CHECKPOINT_NAME,) if need_checkpoint else ())
+        for name in names:
+            if not (self.path / name).is_file():
+                raise BuddyError(f"--run {self.path}: not a transfer run (no {name})")
+
+    def info(self) -> dict[str, Any]:
+        """``run.json``, checked for what rebuilding the run needs."""
+        try:
+            info = json.loads(self.info_path.read_text())
+        except (OSError, ValueError) as exc:
+            raise BuddyError(f"{self.info_path}: not readable JSON ({exc})") from None
+        if not isinstance(info, dict) or "scene" not in info or len(info.get("agents", ())) != 2:
+            raise BuddyError(f"{self.info_path}: needs 'scene' and two 'agents'")
+        known = set(EMBODIMENT_NAMES)
+        for name in info["agents"]:
+            if name not in known:
+                raise BuddyError(f"{self.info_path}: unknown embodiment {name!r}; known: {', '.join(EMBODIMENT_NAMES)}")
+        return info
+
+    def agents(self) -> tuple[str, str]:
+        a, b = self.info()["agents"]
+        return str(a), str(b)
+
+    def env_config(self) -> EnvConfig:
+        """The env's options the run was trained with (the defaults for a run that predates them)."""
+        return EnvConfig.from_dict(self.info().get("env_config", {}), source=str(self.info_path))
+
+    def policy_config(self) -> PolicyConfig:
+        fields = self.info().get("policy_config", {})
+        try:
+            return PolicyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()})
+        except TypeError as exc:
+            raise BuddyError(f"{self.info_path}: policy_config does not fit this version ({exc})") from None
+
+    def eig(self) -> EmbeddedGraph:
+        return load_eig(self.eig_path)
+
+    def load_checkpoint(self, device: str = "cpu") -> dict[str, Any]:
+        import pickle
+
+        try:
+            state = torch.load(self.checkpoint_path, map_location=device, weights_only=False)
+            state["policy"]
+        except (RuntimeError, KeyError, TypeError, EOFError, OSError, ValueError, pickle.UnpicklingError) as exc:
+            text = str(exc).strip().splitlines()
+            raise BuddyError(f"{self.checkpoint_path}: not a policy checkpoint ({text[0] if text else type(exc).__name__})") from None
+        return state
+
+    def rebuild(
+        self, worlds: int, device: str = "cpu", seed: int = 0, **env_overrides: Any
+    ) -> tuple[dict[str, Any], InteractionEnv, HierarchicalActorCritic, dict[str, Any]]:
+        """(run info, env, policy with the checkpoint's parameters in eval mode, checkpoint state):
+        the run's env rebuilt from its own ``env_config`` (``env_overrides`` replace fields, e.g. a
+        longer ``episode_seconds`` for a whole-clip playback)."""
+        from dataclasses import replace
+
+        self.check()
+        info = self.info()
+        agents = self.agents()
+        config = replace(self.env_config(), **env_overrides)
+        env = make_env(agents, self.eig(), worlds, device, seed, config)
+        policy = make_policy(env, agents, self.policy_config()).to(device)
+        state = self.load_checkpoint(device)
+        try:
+            policy.load_state_dict(state["policy"])
+        except RuntimeError as exc:
+            raise BuddyError(f"{self.checkpoint_path}: its policy does not fit this env ({str(exc).splitlines()[0]})") from None
+        policy.eval()
+        return info, env, policy, state
+
+
+def run_info(
+    scene: str,
+    agents: tuple[str, str],
+    eig_origin: str,
+    env_config: EnvConfig,
+    policy_config: PolicyConfig,
+    ppo_config: Any,
+    **fields: Any,
+) -> dict[str, Any]:
+    """The ``run.json`` description of a new run; ``fields`` add the rest (seed, device, budget...)."""
+    return {
+        "scene": scene,
+        "agents": list(agents),
+        "eig": eig_origin,
+        **fields,
+        "env_config": env_config.to_dict(),
+        "policy_config": asdict(policy_config),
+        "ppo_config": asdict(ppo_config),
+        "metrics": "metrics.csv and TensorBoard scalars in tensorboard/",
+    }
+
+
+def given_eig(path: Path, scene: str) -> EmbeddedGraph:
+    """An EIG file given by the user, checked to be of ``scene``."""
+    if not path.is_file():
+        raise BuddyError(f"--eig {path}: no such file")
+    eig = load_eig(path)
+    if eig.clip.scene != scene:
+        raise BuddyError(f"--eig {path}: holds scene {eig.clip.scene!r}, not {scene!r}")
+    return eig
+
+
+def resumed_run(folder: RunFolder, scene: str, agents: tuple[str, str]) -> dict[str, Any]:
+    """The description of the run in ``folder`` that is to be resumed, checked to be of ``scene``
+    with ``agents``."""
+    folder.check()
+    info = folder.info()
+    if info["scene"] != scene or tuple(info["agents"]) != tuple(agents):
+        raise BuddyError(
+            f"{folder.checkpoint_path}: holds {info['scene']} with {info['agents']}, not {scene} with "
+            f"{list(agents)}; choose another --out"
+        )
+    info.setdefault("budget", {})
+    return info
+
+
+def agreed_minutes(minutes: float, device: str) -> float:
+    """``minutes`` rounded, and rank 0's value on every rank (all must stop at the same iteration)."""
+    minutes = round(minutes, 2)
+    if int(os.environ.get("WORLD_SIZE", "1")) <= 1:
+        return minutes
+    import torch.distributed as dist
+
+    agreed = torch.tensor(minutes, device=device)
+    dist.broadcast(agreed, src=0)
+    return float(agreed)
+
+
+def finish_distributed() -> None:
+    """Wait for every rank, then leave the process group (nothing where there is none)."""
+    import torch.distributed as dist
+
+    if dist.is_available() and dist.is_initialized():
+        dist.barrier()
+        dist.destroy_process_group()
+
+
+def finished_run_message(folder: RunFolder, report: dict[str, Any], table: str, written: dict[str, Path]) -> str:
+    """What a finished transfer run prints: where it is, how to look at it, the evaluation's table."""
+    lines = [f"run folder: {folder.path}", "", table, "", "look at it:"]
+    lines.append(f"  tensorboard --logdir {folder.path}")
+    if "rrd" in written:
+        lines.append(f"  rerun {written['rrd']}        (the rerun viewer: pip install rerun-sdk gives it)")
+    if "usd" in written:
+        lines.append(f"  usdview {written['usd']}      (or any USD viewer)")
+    for kind, path in written.items():
+        if kind not in ("usd", "rrd"):
+            lines.append(f"  {kind}: {path}")
+    if report.get("learning_curves"):
+        lines.append(f"  learning curves: {report['learning_curves']}")
+    lines.append(f"  evaluation: {folder.path / EVALUATION_NAME}")
+    return "\n".join(lines)
