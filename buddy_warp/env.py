@@ -54,9 +54,8 @@ import numpy as np
 import torch
 import warp as wp
 
-from buddy_warp.correspondence import correspond
 from buddy_warp.eig import EmbeddedGraph
-from buddy_warp.embodiments import ROOT_COORDS, Embodiment, get_embodiment
+from buddy_warp.embodiments import ROOT_COORDS, Embodiment, correspond, get_embodiment
 from buddy_warp.errors import BuddyError
 from buddy_warp.mujoco_c import PHYSICS
 from buddy_warp.quat import person_heading, quat_mul, quat_rotate, rotate_z, yaw_of, yaw_quat

@@ -63,6 +63,16 @@ def check_device(device: str) -> str:
     return device
 
 
+def check_budget(worlds: int, minutes: float | None, iterations: int | None) -> None:
+    """A BuddyError unless a training job's worlds and budget (either may be None) are possible."""
+    if worlds < 1:
+        raise BuddyError(f"--worlds {worlds}: need at least one world")
+    if minutes is not None and not minutes > 0:
+        raise BuddyError(f"--minutes {minutes}: must be positive")
+    if iterations is not None and iterations < 1:
+        raise BuddyError(f"--iterations {iterations}: must be at least 1")
+
+
 def torch_threads(physics: str) -> int:
     """Torch threads of a training process. With mujoco_c the physics and the PPO update take turns,
     so the update gets this process's share of the cores; with mujoco_warp one (Warp runs a CPU

@@ -1,7 +1,7 @@
 """The IK-retargeting baseline: a kinematic joint trajectory that puts an embodiment where the demonstrator is.
 
 Newton's batched Levenberg-Marquardt IK (``newton.ik``, analytic Jacobians) places the embodiment's
-root and the end effectors corresponded to the demonstrator's (:mod:`buddy_warp.correspondence`)
+root and the end effectors corresponded to the demonstrator's (``buddy_warp.embodiments.correspond``)
 at the demonstrator's positions scaled by ``L_embodiment / L_human`` (about the world origin, so two
 agents keep their scaled spacing), and turns the root to the demonstrator's pelvis orientation
 (humanoids: full orientation; robots: heading only, at a per-body weight). The root leads (its
@@ -27,8 +27,7 @@ import warp as wp
 
 from buddy_warp import skeleton
 from buddy_warp.clip import InteractionClip
-from buddy_warp.correspondence import correspond
-from buddy_warp.embodiments import ROOT_COORDS, Embodiment, get_embodiment
+from buddy_warp.embodiments import ROOT_COORDS, Embodiment, correspond, get_embodiment
 from buddy_warp.errors import BuddyError
 from buddy_warp.quat import matrix_to_quat, quat_rotate, yaw_of, yaw_quat
 

@@ -14,11 +14,15 @@ from typing import Any, Union
 import torch
 import warp as wp
 
-wp.init()
-
 ArrayLike = Union[torch.Tensor, wp.array]
 
 _TORCH_DTYPE = {wp.float32: torch.float32, wp.int32: torch.int32}
+
+
+def _from_torch(t: torch.Tensor, dtype: type) -> wp.array:
+    # Warp starts on first use rather than on import, so that importing the kernels prints nothing
+    wp.init()
+    return wp.from_torch(t, dtype=dtype, requires_grad=False)
 
 
 def any_torch(*arrays: Any) -> bool:
@@ -34,7 +38,7 @@ def as_warp(x: ArrayLike, dtype: type, ndim: int, name: str) -> wp.array:
         x = x.detach()
         if x.dtype != _TORCH_DTYPE[dtype]:
             x = x.to(_TORCH_DTYPE[dtype])
-        return wp.from_torch(x.contiguous(), dtype=dtype, requires_grad=False)
+        return _from_torch(x.contiguous(), dtype)
     if isinstance(x, wp.array):
         if x.ndim != ndim:
             raise ValueError(f"{name} must have {ndim} dimensions, got shape {x.shape}")
@@ -57,7 +61,7 @@ def as_warp_points(x: ArrayLike, name: str) -> wp.array:
     if isinstance(x, torch.Tensor):
         if x.dim() != 3 or x.shape[2] != 3:
             raise ValueError(f"{name} must be [B, N, 3], got shape {tuple(x.shape)}")
-        return wp.from_torch(x.detach().to(torch.float32).contiguous(), dtype=wp.vec3, requires_grad=False)
+        return _from_torch(x.detach().to(torch.float32).contiguous(), wp.vec3)
     arr = as_warp(x, wp.float32, 3, name)
     if arr.shape[2] != 3 or arr.strides[2] != 4:
         raise ValueError(f"{name} must be [B, N, 3] with a contiguous last axis, got shape {arr.shape}")
@@ -77,7 +81,7 @@ def as_body_q(x: ArrayLike, name: str = "body_q") -> wp.array:
         if x.shape[-1] != 7:
             raise ValueError(f"{name} as a tensor must end in 7 (position, quaternion xyzw), got {tuple(x.shape)}")
         x = x.detach().to(torch.float32).reshape(-1, 7).contiguous()
-        return wp.from_torch(x, dtype=wp.transform, requires_grad=False)
+        return _from_torch(x, wp.transform)
     if isinstance(x, wp.array):
         if x.ndim != 1 or x.dtype != wp.transform:
             raise TypeError(f"{name} must be a 1-d Warp array of wp.transform, got {x.dtype.__name__} {x.shape}")

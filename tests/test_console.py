@@ -29,3 +29,13 @@ def test_warp_is_quiet_by_default_and_its_messages_never_reach_stdout():
     assert quiet.stdout.strip() == expected and verbose.stdout.strip() == expected
     assert "initialized" not in quiet.stderr and "Module" not in quiet.stderr
     assert "Warp 1.19" in verbose.stderr and "Module" in verbose.stderr
+
+
+def test_a_bad_option_is_one_line_on_stderr_from_a_fresh_process():
+    done = subprocess.run(
+        [sys.executable, "-m", "train.transfer", "--scene", "no_such_scene"], capture_output=True, text=True, cwd=ROOT, timeout=300
+    )
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.strip().splitlines() == [
+        "error: --scene: unknown scene 'no_such_scene'; known: circling, handshake, sparring, dancing, rock_paper_scissors"
+    ]

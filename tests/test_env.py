@@ -14,8 +14,8 @@ import torch
 
 from buddy_warp import baselines, skeleton
 from buddy_warp.clip import InteractionClip
-from buddy_warp.correspondence import correspond
 from buddy_warp.eig import EmbeddedGraph
+from buddy_warp.embodiments import correspond
 from buddy_warp.env import EnvConfig, InteractionEnv, RegulariserWeights, ResetNoise
 from buddy_warp.errors import BuddyError
 from buddy_warp.retarget import human_morphology_length

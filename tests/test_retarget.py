@@ -14,8 +14,7 @@ import warp as wp
 
 import scenes
 from buddy_warp import skeleton
-from buddy_warp.correspondence import correspond
-from buddy_warp.embodiments import EMBODIMENT_NAMES, ROOT_COORDS, get_embodiment
+from buddy_warp.embodiments import EMBODIMENT_NAMES, ROOT_COORDS, correspond, get_embodiment
 from buddy_warp.errors import BuddyError
 from buddy_warp.retarget import body_scale, ik_retarget
 

@@ -87,12 +87,7 @@ def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     configure_output(args.verbose)
     pipeline.check_device(args.device)
-    if args.worlds < 1:
-        raise BuddyError(f"--worlds {args.worlds}: need at least one world")
-    if args.minutes is not None and not args.minutes > 0:
-        raise BuddyError(f"--minutes {args.minutes}: must be positive")
-    if args.iterations is not None and args.iterations < 1:
-        raise BuddyError(f"--iterations {args.iterations}: must be at least 1")
+    pipeline.check_budget(args.worlds, args.minutes, args.iterations)
     if args.agent not in EMBODIMENT_NAMES:
         raise BuddyError(f"--agent: unknown embodiment {args.agent!r}; known: {', '.join(EMBODIMENT_NAMES)}")
     scene_names = list(scenes.SCENE_NAMES) if args.scenes is None else [s.strip() for s in args.scenes.split(",")]

@@ -85,12 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
 def check_args(args: argparse.Namespace) -> None:
     if args.shaping < 0:
         raise BuddyError(f"--shaping {args.shaping}: must not be negative")
-    if args.worlds < 1:
-        raise BuddyError(f"--worlds {args.worlds}: need at least one world")
-    if args.minutes is not None and not args.minutes > 0:
-        raise BuddyError(f"--minutes {args.minutes}: must be positive")
-    if args.iterations is not None and args.iterations < 1:
-        raise BuddyError(f"--iterations {args.iterations}: must be at least 1")
+    pipeline.check_budget(args.worlds, args.minutes, args.iterations)
     if args.eval_episodes < 1:
         raise BuddyError(f"--eval-episodes {args.eval_episodes}: need at least one episode")
     pipeline.check_device(args.device)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from buddy_warp.embodiments import correspond
 from buddy_warp.export.trajectory import AgentTrajectory, agent_trajectory_from_model
 
 
@@ -33,7 +34,7 @@ def playback_of_world(
     world, body_q: np.ndarray, reward_terms: dict[str, np.ndarray], source: str, notes: list[str] | None = None
 ) -> Playback:
     """The playback of world 0 of a ``PairWorld`` from its body transforms [T, bodies, 7]: both
-    agents and their graph vertices (through ``buddy_warp.correspondence``)."""
+    agents and their graph vertices (through ``buddy_warp.embodiments.correspond``)."""
     return Playback(
         trajectories_from_pair_world(world, body_q),
         vertex_positions(np.asarray(body_q)[:, : world.bodies_per_world], *vertex_table(world)),
@@ -45,8 +46,6 @@ def playback_of_world(
 
 def vertex_table(world) -> tuple[np.ndarray, np.ndarray]:
     """World-local body index [2, 22] and body-frame offset [2, 22, 3] of each agent's graph vertex."""
-    from buddy_warp.correspondence import correspond
-
     bodies, offsets = [], []
     for slot in world.agents:
         corr = correspond(slot.embodiment)
