@@ -39,10 +39,10 @@ from buddy_warp.skeleton import BONES
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8080
-#: the ghosts' joints (m) and lines (viewer width units)
+#: the ghosts' joint radius (m); line widths in the viewer's units (viser draws 100 px per unit)
 GHOST_JOINT_RADIUS = 0.025
-GHOST_LINE_WIDTH = 0.004
-EDGE_LINE_WIDTH = 0.003
+GHOST_LINE_WIDTH = 0.03
+EDGE_LINE_WIDTH = 0.02
 #: camera: looking along +Y at the pair's starting midpoint, from above, this far away (m)
 CAMERA_PITCH_DEG = -20.0
 CAMERA_YAW_DEG = 90.0
@@ -182,16 +182,16 @@ def play(
     reset_joint_q: tuple[torch.Tensor, torch.Tensor] | None = None,
     realtime: bool = True,
 ) -> int:
-    """Play world 0 of ``env`` with ``controller`` into ``viewer`` (any Newton viewer): episodes
-    from the clip's first frame (``reset_joint_q``: the agents' starting coordinates, else the aligned
-    neutral pose) to its last frame or a fall, ``episodes`` of them (None: until the viewer
-    closes), each policy step shown when its simulated time is due (``realtime``; a step late is not
-    made up for), or at once. While the viewer is paused no step is taken. Returns the number of
-    episodes finished."""
+    """Play world 0 of ``env`` with ``controller`` into ``viewer`` (any Newton viewer), ``episodes``
+    episodes (None: until the viewer closes). Each starts at the clip's first frame
+    (``reset_joint_q``: the agents' starting coordinates, else the aligned neutral pose) and lasts
+    until the env ends it: at the clip's last frame (the env's episodes must be long enough) or at a
+    fall. Every step is shown but the ending one (the env has reset the world by then), when its
+    simulated time is due (``realtime``; a late step is not made up for) or at once. While the
+    viewer is paused no step is taken. Returns the number of episodes finished."""
     check_episodes(episodes)
     act, step = controller
     vertex_body, vertex_offset = vertex_table(env.world)
-    steps_per_episode = int(round((env.num_frames - 1) / (env.eig.fps * env.policy_dt)))
     aim_camera(viewer, env.eig)
     viewer.set_model(env.model)
     finished = 0
@@ -201,14 +201,14 @@ def play(
             _draw(viewer, env, vertex_body, vertex_offset, 0, 0.0)
             due = time.perf_counter()
             s = 0
-            while s < steps_per_episode and viewer.is_running():
+            while viewer.is_running():
                 if not viewer.should_step():
                     time.sleep(PAUSED_POLL_S)
                     due = time.perf_counter()
                     continue
                 obs, _, done, info = step(act(obs))
                 s += 1
-                if bool(done[0]):  # a fall: the env has already reset the world
+                if bool(done[0]):  # the clip's end or a fall: the env has already reset the world
                     break
                 viewer.log_scalar("r_ic", float(info["r_ic"][0]))
                 _draw(viewer, env, vertex_body, vertex_offset, int(info["frame"][0]), s * env.policy_dt)

@@ -19,8 +19,10 @@ compares the agents with the demonstration. Every threshold is a fixed fraction 
   against the demonstration's (error statistics), and the angle swept around each other (the
   unwrapped bearing of the root-to-root vector, last frame minus first).
 - timing: the lag (frames, seconds; positive: the agents are late) in ``[-max_lag_s, max_lag_s]``
-  that best correlates the agents' edge-length signals (every edge the graph uses, length / L_pair)
-  with the demonstration's, and that correlation (Pearson over all edges, each edge centred).
+  at which the agents' edge-length signals (every edge the graph uses, length / L_pair) agree best
+  with the demonstration's, and the agreement there: Pearson's correlation over all edges (each
+  edge centred) and the concordance, which also asks for the demonstration's amplitude (so a pair
+  that barely moves does not score on the shape of its jitter); the lag is the concordance's best.
 - posture: ``fell`` (a root below its fall height, or the motion ended early), the first such frame,
   and ``upright_fraction``: frames and members with the root above its fall height and tilted less
   than ``max_tilt_deg``.
@@ -196,32 +198,38 @@ def edge_signals(motion: PairMotion, edges: np.ndarray) -> np.ndarray:
     return np.linalg.norm(v[:, 1, edges[:, 1]] - v[:, 0, edges[:, 0]], axis=-1) / motion.lengths.mean()
 
 
-def _centred_correlation(a: np.ndarray, b: np.ndarray) -> float:
-    """Pearson correlation of a and b [n, E] with each column centred; 0 where either does not vary."""
-    a = a - a.mean(axis=0)
-    b = b - b.mean(axis=0)
-    denom = math.sqrt(float((a * a).sum()) * float((b * b).sum()))
-    return float((a * b).sum()) / denom if denom > 1e-12 else 0.0
+def signal_agreement(reference: np.ndarray, signal: np.ndarray) -> tuple[float, float]:
+    """(correlation, concordance) of ``signal`` with ``reference`` [n, E], each edge (column)
+    centred: Pearson's correlation, and the concordance 2 cov / (var_s + var_r), which also asks
+    for the reference's amplitude (a pair that barely moves scores near 0 however its jitter lines
+    up). Both 0 where a signal does not vary."""
+    r = reference - reference.mean(axis=0)
+    s = signal - signal.mean(axis=0)
+    rr, ss, rs = float((r * r).sum()), float((s * s).sum()), float((r * s).sum())
+    correlation = rs / math.sqrt(rr * ss) if rr * ss > 1e-24 else 0.0
+    concordance = 2.0 * rs / (rr + ss) if rr + ss > 1e-12 else 0.0
+    return correlation, concordance
 
 
 def best_lag(
     reference: np.ndarray, signal: np.ndarray, valid: np.ndarray, max_lag: int, min_overlap: int
-) -> tuple[int, float]:
-    """The lag in frames (|lag| <= ``max_lag``) that best correlates ``signal`` [T, E] at frame t + lag
-    with ``reference`` [T, E] at t, over the pairs where ``valid`` [T] holds at t + lag and at least
-    ``min_overlap`` pairs remain; returns (lag, correlation). Ties go to the smaller |lag|; no lag with
-    enough pairs gives (0, 0.0)."""
+) -> tuple[int, float, float]:
+    """The lag in frames (|lag| <= ``max_lag``) at which ``signal`` [T, E] at frame t + lag agrees
+    best (highest concordance, ``signal_agreement``) with ``reference`` [T, E] at t, over the pairs
+    where ``valid`` [T] holds at t + lag and at least ``min_overlap`` pairs remain; returns (lag,
+    correlation, concordance) there. Ties go to the smaller |lag|; no lag with enough pairs gives
+    (0, 0.0, 0.0)."""
     T = reference.shape[0]
-    best = (0, -math.inf)
+    best = (0, 0.0, -math.inf)
     for lag in sorted(range(-max_lag, max_lag + 1), key=lambda k: (abs(k), k)):
         t = np.arange(max(0, -lag), min(T, T - lag))
         t = t[valid[t + lag]]
         if len(t) < max(min_overlap, 2):
             continue
-        corr = _centred_correlation(signal[t + lag], reference[t])
-        if corr > best[1] + 1e-12:
-            best = (lag, corr)
-    return best if best[1] > -math.inf else (0, 0.0)
+        correlation, concordance = signal_agreement(reference[t], signal[t + lag])
+        if concordance > best[2] + 1e-12:
+            best = (lag, correlation, concordance)
+    return best if best[2] > -math.inf else (0, 0.0, 0.0)
 
 
 def _mean_or_none(x: np.ndarray) -> float | None:
@@ -236,7 +244,7 @@ def interaction_measures(
     edges: [E, 2] the graph's edges (``graph_edges``); fps: frames per second of both motions.
     Returns contact_recall, false_contact, contact_fraction, distance_error_mean/_rms/_max,
     heading_error_mean/_max (rad), swept_angle, swept_angle_demo (rad), bearing_error_mean (rad),
-    lag_frames, lag_s, correlation, correlation_at_zero, fell, fall_frame, upright_fraction,
+    lag_frames, lag_s, correlation, concordance, correlation_at_zero, fell, fall_frame, upright_fraction,
     valid_fraction, frames.
     """
     T = reference.num_frames
@@ -281,11 +289,13 @@ def interaction_measures(
         sig_ref, sig_agent = edge_signals(reference, edges), edge_signals(agents, edges)
         max_lag = int(round(config.max_lag_s * fps))
         min_overlap = int(math.ceil(config.min_overlap * frames.size))
-        lag, corr = best_lag(sig_ref, sig_agent, valid, max_lag, min_overlap)
-        out["lag_frames"], out["lag_s"], out["correlation"] = lag, lag / fps, corr
-        out["correlation_at_zero"] = _centred_correlation(sig_agent[frames], sig_ref[frames])
+        lag, correlation, concordance = best_lag(sig_ref, sig_agent, valid, max_lag, min_overlap)
+        out["lag_frames"], out["lag_s"] = lag, lag / fps
+        out["correlation"], out["concordance"] = correlation, concordance
+        out["correlation_at_zero"] = signal_agreement(sig_ref[frames], sig_agent[frames])[0]
     else:
-        out["lag_frames"] = out["lag_s"] = out["correlation"] = out["correlation_at_zero"] = None
+        for key in ("lag_frames", "lag_s", "correlation", "concordance", "correlation_at_zero"):
+            out[key] = None
 
     standing = agents.root_height >= agents.fall_height  # [T, 2]
     down = ~(standing.all(axis=1) & agents.valid)

@@ -422,7 +422,7 @@ def test_export_run_plays_the_runs_policy(policy_run):
     from buddy_warp.export.runs import export_run
 
     written = export_run(policy_run, progress=False)
-    assert written == {"usd": policy_run / "export.usda", "rrd": policy_run / "export.rrd"}
+    assert written == {"usd": policy_run / "export.usda", "rrd": policy_run / "export.rrd", "video": policy_run / "video.mp4"}
     stage = Usd.Stage.Open(str(written["usd"]))
     assert stage.GetTimeCodesPerSecond() == 30.0 and stage.GetEndTimeCode() == FRAMES - 1
     assert stage.GetPrimAtPath("/World/agent0_stretch/base").IsA(UsdGeom.Xform)

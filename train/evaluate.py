@@ -1,10 +1,14 @@
-"""Evaluation of a transfer run: interaction reward of the trained policy against two baselines.
+"""Evaluation of a transfer run: interaction reward and semantic measures of the trained policy
+against two baselines and the demonstration.
 
 ``python -m train.evaluate --run DIR --episodes N --json FILE`` rebuilds the run's env from
 ``DIR/run.json`` (its own env configuration) and ``DIR/eig.npz``, loads ``DIR/checkpoint.pt`` and
-plays, each for N episodes from the same start frames: the policy (mean action), the zero action, and
-the IK-retargeting baseline (``buddy_warp.evaluation``). It prints a short table and writes the full
-figures (default ``DIR/evaluation.json``) and the learning curves (``DIR/learning_curves.png``).
+plays, each for N episodes from the same start frames and once over the whole clip from frame 0:
+the policy (mean action), the zero action, and the IK-retargeting baseline
+(``buddy_warp.evaluation``). It prints short tables (r_ic per step; contact, relative motion,
+timing and falls of the whole clip beside the demonstration's, ``buddy_warp.semantics``) and writes
+the full figures (default ``DIR/evaluation.json``, the semantic ones under ``"semantic"``) and the
+learning curves (``DIR/learning_curves.png``).
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from buddy_warp.pipeline import check_device
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m train.evaluate", description=__doc__.splitlines()[0])
     p.add_argument("--run", required=True, help="run folder written by train.transfer")
-    p.add_argument("--episodes", type=int, default=16, help="episodes per controller")
+    p.add_argument("--episodes", type=int, default=16, help="random-start episodes per controller")
     p.add_argument("--json", default=None, help="output JSON (default RUN/evaluation.json)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--verbose", action="store_true", help="show Warp's start-up and module-load messages")

@@ -1,5 +1,5 @@
-"""Exports of a transfer run or a scene: the demonstration and the simulated pair in one USD stage and
-one rerun recording.
+"""Exports of a transfer run or a scene: the demonstration and the simulated pair in one USD stage, one
+rerun recording and one video.
 
 ``export_run(run_dir)`` plays a run's trained policy (mean actions) on its own graph through the
 simulator, the env rebuilt from the run's own configuration; ``export_scene(...)`` plays a scene's
@@ -26,11 +26,13 @@ from buddy_warp.errors import BuddyError
 from buddy_warp.export.playback import Playback, play_kinematic, playback_of_world, record_env
 from buddy_warp.export.recording import write_rrd
 from buddy_warp.export.usd import write_usd
+from buddy_warp.export.video import DEFAULT_VIDEO_SIZE, VIDEO_SUFFIXES, write_video
 from buddy_warp.pipeline import RunFolder, make_env
 from buddy_warp.world import build_pair_world
 
 USD_SUFFIXES = (".usda", ".usdc", ".usd")
 RRD_SUFFIXES = (".rrd",)
+RUN_VIDEO = "video.mp4"  # a run's video, beside its export.usda and export.rrd
 #: seconds of episode beyond the clip, so the env's time limit never cuts a playback short
 EPISODE_MARGIN_S = 1.0
 
@@ -96,9 +98,17 @@ def ik_kinematic_playback(graph: EmbeddedGraph, agents: tuple[str, str], device:
 
 
 def write_exports(
-    graph: EmbeddedGraph, playback: Playback, usd: Path | None, rrd: Path | None, metadata: dict, progress: bool = True
+    graph: EmbeddedGraph,
+    playback: Playback,
+    usd: Path | None,
+    rrd: Path | None,
+    metadata: dict,
+    progress: bool = True,
+    video: Path | None = None,
+    video_size: tuple[int, int] = DEFAULT_VIDEO_SIZE,
 ) -> dict[str, Path]:
-    """Write the USD stage and/or the rerun recording; returns {"usd": path, "rrd": path} of those written."""
+    """Write the USD stage, the rerun recording and/or the video (.mp4/.gif, ``video_size`` width,
+    height); returns {"usd": path, "rrd": path, "video": path} of those written."""
     meta = dict(metadata)
     meta.update(motion=playback.source, notes=playback.notes, clip_source=graph.clip.source, edges=graph.num_edges)
     written = {}
@@ -110,6 +120,9 @@ def write_exports(
         written["rrd"] = write_rrd(
             rrd, graph, playback.agents, reward_terms=playback.reward_terms, simulated_vertices=playback.vertices, metadata=meta
         )
+    if video is not None:
+        width, height = video_size
+        written["video"] = write_video(video, graph, playback, width=width, height=height, progress=progress)
     return written
 
 
@@ -119,28 +132,37 @@ def export_run(
     rrd: str | os.PathLike | None = None,
     device: str = "cpu",
     progress: bool = True,
+    video: str | os.PathLike | None = None,
 ) -> dict[str, Path]:
     """Export a finished (or checkpointed) transfer run: its trained policy on its own graph.
 
-    Writes ``usd`` and ``rrd`` (default ``run_dir/export.usda`` and ``run_dir/export.rrd``) and
-    returns the paths written. Raises ``BuddyError`` for a folder that is not a run or an unwritable
-    output, before any simulation.
+    Writes ``usd``, ``rrd`` and ``video`` (default ``run_dir/export.usda``, ``run_dir/export.rrd``
+    and ``run_dir/video.mp4``) and returns the paths written. Raises ``BuddyError`` for a folder that
+    is not a run or an unwritable output, before any simulation.
     """
     folder = RunFolder(Path(run_dir))
     folder.check()
     info = folder.info()
     usd_path = check_output(Path(usd) if usd is not None else folder.path / "export.usda", "--usd", USD_SUFFIXES)
     rrd_path = check_output(Path(rrd) if rrd is not None else folder.path / "export.rrd", "--rrd", RRD_SUFFIXES)
-    return export_checked_run(folder, info, usd_path, rrd_path, device, progress)
+    video_path = check_output(Path(video) if video is not None else folder.path / RUN_VIDEO, "--video", VIDEO_SUFFIXES)
+    return export_checked_run(folder, info, usd_path, rrd_path, device, progress, video_path)
 
 
 def export_checked_run(
-    folder: RunFolder, info: dict, usd: Path | None, rrd: Path | None, device: str = "cpu", progress: bool = True
+    folder: RunFolder,
+    info: dict,
+    usd: Path | None,
+    rrd: Path | None,
+    device: str = "cpu",
+    progress: bool = True,
+    video: Path | None = None,
+    video_size: tuple[int, int] = DEFAULT_VIDEO_SIZE,
 ) -> dict[str, Path]:
     """Export the policy of a run folder already checked, to outputs already checked."""
     playback = policy_playback(folder, device, progress)
     meta = {"scene": info["scene"], "agents": list(info["agents"]), "run": str(folder.path), "eig": info.get("eig", "run eig.npz")}
-    return write_exports(folder.eig(), playback, usd, rrd, meta, progress)
+    return write_exports(folder.eig(), playback, usd, rrd, meta, progress, video, video_size)
 
 
 def export_scene(
@@ -153,10 +175,12 @@ def export_scene(
     device: str = "cpu",
     progress: bool = True,
     kinematic: bool = False,
+    video: Path | None = None,
+    video_size: tuple[int, int] = DEFAULT_VIDEO_SIZE,
 ) -> dict[str, Path]:
     """Export a scene's ``graph`` with the IK-retargeting baseline of ``agents``, played through the
     simulator, or posed without physics where ``kinematic``."""
     play = ik_kinematic_playback if kinematic else ik_playback
     playback = play(graph, agents, device, progress)
     meta = {"scene": graph.scene, "seed": seed, "agents": list(agents), "eig": eig_origin}
-    return write_exports(graph, playback, usd, rrd, meta, progress)
+    return write_exports(graph, playback, usd, rrd, meta, progress, video, video_size)

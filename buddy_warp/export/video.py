@@ -3,7 +3,7 @@ graph's edges drawn, time and r_ic in a corner; written as .mp4 (H.264) or .gif,
 
 Bodies are rendered by Newton's Warp ray tracer (``newton.sensors.SensorCamera``) from a model
 built out of the playback's own collision shapes (``stage_model``: one body per trajectory body,
-each agent in its colour, a checkered ground plane), so the video shows exactly what the USD and
+each agent in its colour, a ground plane with a metric grid), so the video shows exactly what the USD and
 rerun exports hold. The demonstration's two skeletons, the embedded graph's edges between the
 demonstrators (faint) and between the agents' graph vertices (solid), and the text are drawn onto
 each image with Pillow after projecting the 3-D points through the same pinhole camera. Overlays
@@ -49,16 +49,22 @@ from buddy_warp.quat import matrix_to_quat
 from buddy_warp.skeleton import BONES
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
-DEFAULT_SIZE = (640, 360)  # width, height [px]
+DEFAULT_VIDEO_SIZE = (640, 360)  # width, height [px]
 GIF_FPS = 20.0  # a whole number of centiseconds per frame
-FOV_Y = math.radians(40.0)  # vertical field of view
-ELEVATION = math.radians(22.0)  # camera pitch below the horizon
+FOV_Y = math.radians(35.0)  # vertical field of view
+ELEVATION = math.radians(14.0)  # camera pitch below the horizon: low, so uprights stay upright
 FRAME_MARGIN = 1.12  # distance factor beyond the tightest fit, so limbs never touch the border
 SMOOTH_SECONDS = 1.0  # window of the camera target's moving average
 SKY_RGB = (196, 212, 230)
 GROUND_RGB = (0.62, 0.62, 0.60)
-LIGHT_DIRECTION = (0.35, 0.55, -0.76)  # from the upper front-left, so the pair's faces are lit
-GHOST_ALPHA = 170  # opacity of the demonstration's skeletons
+GRID_STEP = 0.5  # metres between the floor's grid lines
+GRID_LINE = 0.012  # metres: half width of a grid line near the camera
+GRID_DARKEN = 0.28  # fraction of the floor's brightness a grid line takes away
+GRID_FADE = 25.0  # metres of ray length over which the grid fades out, against moire
+#: light direction in the camera's (right, forward, up) axes: from above the camera's left shoulder,
+#: so the sides facing the camera are lit and shadows fall behind the pair
+LIGHT_DIRECTION = (0.35, 0.45, -0.82)
+GHOST_ALPHA = 140  # opacity of the demonstration's skeletons
 DEMO_EDGE_ALPHA = 90  # opacity of the edges between the demonstrators
 MP4_CRF = 20  # libx264 constant-rate factor: visually lossless for flat-shaded frames
 
@@ -122,6 +128,14 @@ class Camera:
         """Frame ``t``'s camera pose as a Newton transform [7] (position, quaternion xyzw)."""
         return np.concatenate([self.eye[t], matrix_to_quat(self.rotation)]).astype(np.float32)
 
+    def light_direction(self, local: tuple[float, float, float]) -> tuple[float, float, float]:
+        """A world direction [3] from one given in the camera's horizontal right, horizontal forward
+        and world up axes."""
+        right = self.rotation[:, 0]
+        forward = np.cross(np.array([0.0, 0.0, 1.0]), right)
+        d = local[0] * right + local[1] * forward + local[2] * np.array([0.0, 0.0, 1.0])
+        return tuple(float(x) for x in d / np.linalg.norm(d))
+
     def project(self, points: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates [..., 2] (x right, y down, pixel centres at +0.5) of world points
         [..., 3] at frame ``t``, and whether each lies in front of the camera [...]."""
@@ -141,7 +155,6 @@ def follow_camera(
     """The camera of the module docstring for points [T, n, 3] to keep in view and ``facing`` [2, 3],
     the two agents' first-frame positions (the camera looks across the line between them)."""
     points = np.asarray(points, dtype=np.float64)
-    T = points.shape[0]
     centre = 0.5 * (points.min(axis=1) + points.max(axis=1))  # [T, 3]
     half = max(1, int(round(SMOOTH_SECONDS * fps / 2)))
     kernel = np.ones(2 * half + 1) / (2 * half + 1)
@@ -153,7 +166,7 @@ def follow_camera(
     if np.linalg.norm(across) < 1e-6:
         across = np.array([1.0, 0.0, 0.0])
     right = across / np.linalg.norm(across)
-    ground_back = np.cross(np.array([0.0, 0.0, 1.0]), right)  # horizontal, from the pair toward the camera
+    ground_back = np.cross(right, np.array([0.0, 0.0, 1.0]))  # horizontal, from the pair toward the camera
     back = math.cos(ELEVATION) * ground_back + math.sin(ELEVATION) * np.array([0.0, 0.0, 1.0])
     up = np.cross(back, right)
     rotation = np.stack([right, up, back], axis=1)
@@ -176,8 +189,8 @@ class VideoRenderer:
         self,
         graph: EmbeddedGraph,
         playback: Playback,
-        width: int = DEFAULT_SIZE[0],
-        height: int = DEFAULT_SIZE[1],
+        width: int = DEFAULT_VIDEO_SIZE[0],
+        height: int = DEFAULT_VIDEO_SIZE[1],
         title: str | None = None,
     ) -> None:
         import warp as wp
@@ -198,15 +211,17 @@ class VideoRenderer:
         self.camera = follow_camera(np.concatenate([demo, bodies], axis=1), facing, graph.fps, self.width, self.height)
 
         self.sensor = SensorCamera(self.model)
-        self.sensor.create_default_light(enable_shadows=True, direction=wp.vec3f(*normalized(LIGHT_DIRECTION)))
-        self.sensor.assign_checkerboard_material(shape_indices=[0], resolution=64, checker_size=32)
+        self.sensor.create_default_light(enable_shadows=True, direction=wp.vec3f(*self.camera.light_direction(LIGHT_DIRECTION)))
         config = SensorCamera.RenderConfig()
-        config.enable_textures = True
         config.enable_shadows = True
         self.config = config
         self.clear = SensorCamera.ClearData(clear_color=pack_rgba(SKY_RGB))
         self.rays = SensorCamera.compute_camera_rays_pinhole(self.width, self.height, camera_fov=self.camera.fov_y, device=self.model.device)
         self.color = self.sensor.allocate_image_color(1, self.width, self.height)
+        self.depth = self.sensor.allocate_image_depth(1, self.width, self.height)
+        self.shape = self.sensor.allocate_image_shape_index(1, self.width, self.height)
+        self.ray_world = self.rays.numpy()[:, :, 0, 1] @ self.camera.rotation.T  # [H, W, 3] unit directions
+        self.pixel_world = 2.0 * math.tan(self.camera.fov_y / 2.0) / self.height  # ray spread per pixel [rad]
         self.pose = wp.zeros(1, dtype=wp.transformf, device=self.model.device)
         self.font = ImageFont.load_default(size=max(10, self.height // 26))
         self.r_ic = playback.reward_terms.get("r_ic")
@@ -216,13 +231,24 @@ class VideoRenderer:
         return self.graph.num_frames
 
     def bodies(self, t: int) -> np.ndarray:
-        """Frame ``t`` ray-traced: the bodies on the floor under the sky, no overlay."""
+        """Frame ``t`` ray-traced: the bodies on the gridded floor under the sky, no overlay."""
         self.state.body_q.assign(self.body_q[t])
         self.model.bvh_refit_shapes(self.state)
         self.pose.assign(self.camera.transform(t)[None])
-        self.sensor.update(self.state, self.pose, self.rays, color_image=self.color, clear_data=self.clear, render_config=self.config)
+        self.sensor.update(
+            self.state, self.pose, self.rays, color_image=self.color, depth_image=self.depth,
+            shape_index_image=self.shape, clear_data=self.clear, render_config=self.config,
+        )  # fmt: skip
         rgba = self.color.numpy()[0].view(np.uint8).reshape(self.height, self.width, 4)
-        return np.ascontiguousarray(rgba[..., :3])
+        image = rgba[..., :3].astype(np.float32)
+        floor = self.shape.numpy()[0] == 0  # the ground plane is shape 0 (``stage_model``)
+        depth = self.depth.numpy()[0][floor]
+        hit = self.camera.eye[t] + self.ray_world[floor] * depth[:, None]  # [n, 3] floor points
+        offset = np.abs(hit[:, :2] / GRID_STEP - np.round(hit[:, :2] / GRID_STEP)) * GRID_STEP  # to the nearest line
+        half = np.maximum(GRID_LINE, 0.5 * self.pixel_world * depth)
+        on_line = (offset.min(axis=1) < half[:]) * np.clip(1.0 - depth / GRID_FADE, 0.0, 1.0)
+        image[floor] *= (1.0 - GRID_DARKEN * on_line)[:, None]
+        return image.round().astype(np.uint8)
 
     def frame(self, t: int) -> np.ndarray:
         """Frame ``t`` with the demonstration ghost, the edges and the text."""
@@ -261,8 +287,10 @@ class VideoRenderer:
 
     def _text(self, draw, t: int) -> None:
         r = None if self.r_ic is None else float(self.r_ic[t])
-        reward = "r_ic  -" if r is None or not math.isfinite(r) else f"r_ic  {r:.3f}"
+        reward = "r_ic  n/a" if r is None or not math.isfinite(r) else f"r_ic  {r:.3f}"
         lines = [self.title, f"t  {t / self.graph.fps:5.2f} s", reward]
+        if self.playback.source:
+            lines.insert(1, shorten(self.playback.source, max(24, self.width // 9)))
         pad = max(4, self.height // 60)
         box = draw.multiline_textbbox((pad, pad), "\n".join(lines), font=self.font)
         draw.rectangle([box[0] - pad // 2, box[1] - pad // 2, box[2] + pad // 2, box[3] + pad // 2], fill=(20, 24, 30, 150))
@@ -274,8 +302,8 @@ def write_video(
     graph: EmbeddedGraph,
     playback: Playback,
     *,
-    width: int = DEFAULT_SIZE[0],
-    height: int = DEFAULT_SIZE[1],
+    width: int = DEFAULT_VIDEO_SIZE[0],
+    height: int = DEFAULT_VIDEO_SIZE[1],
     title: str | None = None,
     progress: bool = False,
 ) -> Path:
@@ -333,6 +361,10 @@ def write_gif(path: Path, frames: Iterator[np.ndarray], fps: float) -> None:
     images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=round(1000.0 / fps), loop=0, optimize=True)
 
 
+def shorten(text: str, length: int) -> str:
+    return text if len(text) <= length else text[: length - 3] + "..."
+
+
 def pack_rgba(rgb: tuple[int, int, int]) -> int:
     """An opaque colour as the camera's packed uint32 (red in the lowest byte)."""
     r, g, b = rgb
@@ -342,7 +374,3 @@ def pack_rgba(rgb: tuple[int, int, int]) -> int:
 def rgb8(color) -> tuple[int, int, int]:
     return tuple(int(round(255 * float(c))) for c in color)
 
-
-def normalized(v) -> tuple[float, float, float]:
-    v = np.asarray(v, dtype=np.float64)
-    return tuple(float(x) for x in v / np.linalg.norm(v))
