@@ -59,9 +59,6 @@ def main(argv: list[str] | None = None) -> int:
     pairs = [parse_agents(a, DEFAULT_PAIR) for a in args.agents]
     if any(n < 1 for n in args.worlds) or args.steps < 1:
         raise BuddyError("--worlds and --steps must be positive")
-    import warp as wp
-
-    wp.config.quiet = True
     eig = four_edge_graph()
     rows = []
     print(f"{'agents':<22} {'N':>6} {'policy steps/s':>15} {'sim world-steps/s':>18}")

@@ -87,13 +87,13 @@ def kinematic_playback(agents: tuple[str, str], graph: EmbeddedGraph) -> tuple[P
 
 
 def ours_usd(path: Path, graph: EmbeddedGraph, playback: Playback, world: PairWorld, body_q: np.ndarray) -> None:
-    from buddy_warp.export import write_usd
+    from buddy_warp.export.usd import write_usd
 
     write_usd(path, graph, playback.agents, simulated_vertices=playback.vertices, metadata={"motion": playback.source})
 
 
 def ours_rrd(path: Path, graph: EmbeddedGraph, playback: Playback, world: PairWorld, body_q: np.ndarray) -> None:
-    from buddy_warp.export import write_rrd
+    from buddy_warp.export.recording import write_rrd
 
     write_rrd(path, graph, playback.agents, simulated_vertices=playback.vertices, metadata={"motion": playback.source})
 
@@ -183,7 +183,7 @@ def usd_summary(path: Path, agent0: str, end_body: str) -> dict:
     the validators' errors."""
     from pxr import Usd, UsdGeom
 
-    from buddy_warp.export import validate_usd
+    from buddy_warp.export.usd import validate_usd
 
     stage = Usd.Stage.Open(str(path))
     prims = list(stage.Traverse())

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from buddy_warp.clip import InteractionClip
-from buddy_warp.embodiments import Embodiment
+from buddy_warp.embodiments import ROOT_COORDS, Embodiment
 from buddy_warp.env import InteractionEnv, Obs
 from buddy_warp.errors import BuddyError
 from buddy_warp.retarget import ik_retarget
@@ -58,12 +58,24 @@ def zero_controller(env: InteractionEnv) -> Controller:
 def ik_controller(env: InteractionEnv, trajectories: Sequence) -> Controller:
     """PD tracking of one joint trajectory per agent ([T, coords_a] each at the demonstration's
     frames, e.g. ``ik_trajectories``): each world's step targets the trajectory's pose at the
-    reference frame the step ends at (the frame its reward reads), through ``env.step_targets``."""
+    reference frame the step ends at (the frame its reward reads), through ``env.step_targets``.
+
+    A velocity-driven dof (a wheel) follows the trajectory's motion, not its angle: its target is
+    its current angle plus the trajectory's change over the step. A world that starts at a random
+    frame in the neutral pose starts with its wheels at the neutral angle, not at the angle the
+    trajectory has accumulated by then, and chasing that angle would drive the body away."""
     traj = _trajectory_tensors(env, trajectories)
+    wheels = [env.position_driven(a) == 0 for a in range(2)]  # [A] bool over each agent's actuated coords
 
     def targets(obs: Obs) -> list[torch.Tensor]:
-        frame = env.frame_after(env.steps + 1).long()
-        return [traj[0][frame], traj[1][frame]]
+        now, frame = env.frame.long(), env.frame_after(env.steps + 1).long()
+        out = []
+        for a in range(2):
+            target = traj[a][frame].clone()
+            follow = env.agent_joint_q(a)[:, ROOT_COORDS:] + traj[a][frame, ROOT_COORDS:] - traj[a][now, ROOT_COORDS:]
+            target[:, ROOT_COORDS:] = torch.where(wheels[a], follow, target[:, ROOT_COORDS:])
+            out.append(target)
+        return out
 
     return targets, env.step_targets
 

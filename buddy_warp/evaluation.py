@@ -137,14 +137,14 @@ class EpisodeRecorder:
 
 
 def whole_clip_motions(
-    folder: RunFolder, device: str, trajectories: list[np.ndarray]
+    folder: RunFolder, device: str, trajectories: list[np.ndarray], overrides: dict[str, Any]
 ) -> tuple[dict[str, PairMotion], dict[str, float | None]]:
     """Each controller played over the whole clip from frame 0 in one world (the run's env rebuilt
     with an episode longer than the clip, reset without noise; the IK baseline starts in its
     trajectories' first pose): name -> the agents' ``PairMotion`` at the clip's frames, and name ->
     mean r_ic over the frames it was simulated."""
     seconds = folder.eig().clip.duration + EPISODE_MARGIN_S
-    _, env, policy, _ = folder.rebuild(1, device, EVALUATION_SEED, episode_seconds=seconds)
+    _, env, policy, _ = folder.rebuild(1, device, EVALUATION_SEED, episode_seconds=seconds, **overrides)
     bodies = AgentBodies(env)
     policy_act = _policy_actions(policy)
     zero_act, zero_step = zero_controller(env)
@@ -205,15 +205,21 @@ def _policy_actions(policy: HierarchicalActorCritic):
 
 
 def evaluate_run(
-    run_dir: str | Path, episodes: int = 16, json_path: str | Path | None = None, device: str = "cpu"
+    run_dir: str | Path,
+    episodes: int = 16,
+    json_path: str | Path | None = None,
+    device: str = "cpu",
+    physics: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate the run in ``run_dir``; writes ``json_path`` (default ``run_dir/evaluation.json``)
-    and returns the report."""
+    and returns the report. ``physics`` replaces the run's own (e.g. mujoco_c on a CPU for a run
+    trained on a GPU's mujoco_warp: the same model and step)."""
+    overrides = {} if physics is None else {"physics": physics}
     if episodes < 1:
         raise BuddyError(f"--episodes {episodes}: need at least one episode")
     folder = RunFolder(Path(run_dir))
     worlds = min(episodes, MAX_EVAL_WORLDS)
-    info, env, policy, state = folder.rebuild(worlds, device, EVALUATION_SEED)
+    info, env, policy, state = folder.rebuild(worlds, device, EVALUATION_SEED, **overrides)
     trajectories = ik_trajectories(env.eig.clip, env.embodiments)
     controllers: dict[str, Controller] = {
         "policy": (_policy_actions(policy), env.step),
@@ -229,7 +235,7 @@ def evaluate_run(
             recorder = EpisodeRecorder(env, step)
             results[name] = evaluate_episodes(env, act, episodes, step=recorder)
             recorded[name] = recorder.episodes
-        whole_clip, whole_clip_r_ic = whole_clip_motions(folder, device, trajectories)
+        whole_clip, whole_clip_r_ic = whole_clip_motions(folder, device, trajectories, overrides)
     ratio = results["policy"]["r_ic_per_step"]
     report = {
         "run": str(folder.path),
@@ -274,7 +280,8 @@ def semantic_table(semantic: dict[str, Any]) -> str:
         lines.append(
             f"{name:<14}{_cell(m['contact_recall'], 10)}{_cell(m['false_contact'], 10)}"
             f"{_cell(m['distance_error_mean'], 10, '.3f')}{_cell(heading, 10, '.1f')}{_cell(swept, 10, '.0f')}"
-            f"{_cell(m['lag_s'], 10)}{_cell(m['correlation'], 10)}{_cell(m['concordance'], 10)}{_cell(fall, 10, '.1f')}{_cell(m['upright_fraction'], 10)}"
+            f"{_cell(m['lag_s'], 10)}{_cell(m['correlation'], 10)}{_cell(m['concordance'], 10)}"
+            f"{_cell(fall, 10, '.1f')}{_cell(m['upright_fraction'], 10)}"
         )
     return "\n".join(lines)
 

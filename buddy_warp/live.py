@@ -1,6 +1,6 @@
 """Watching a pair live in the browser: one world of an ``InteractionEnv`` stepped by a controller
 (a run's trained policy, the IK-retargeting baseline) in real time and served through Newton's viser
-viewer (``newton.viewer.ViewerViser``), with the demonstration's two skeletons ghosted beside the
+viewer (``newton.viewer.ViewerViser``), with the demonstration's two skeletons ghosted over the
 simulated bodies and the embedded graph's edges drawn between the agents' vertices.
 
 Every episode starts at the clip's first frame without reset noise and plays to its last frame (or
@@ -21,11 +21,11 @@ import errno
 import io
 import socket
 import time
-from dataclasses import replace
 
 import numpy as np
 import torch
 import warp as wp
+from newton.viewer import ViewerViser
 
 from buddy_warp.baselines import Controller, ik_controller, ik_trajectories
 from buddy_warp.eig import EmbeddedGraph
@@ -61,10 +61,6 @@ def _policy_controller(env: InteractionEnv, policy) -> Controller:
     return act, env.step
 
 
-def _whole_clip(config: EnvConfig, graph: EmbeddedGraph) -> EnvConfig:
-    return replace(config, episode_seconds=graph.clip.duration + EPISODE_MARGIN_S)
-
-
 def policy_live(folder: RunFolder, device: str = "cpu") -> tuple[InteractionEnv, Controller, None]:
     """(env of one world, the run's policy as a controller, no start pose): the run rebuilt from its
     folder, episodes as long as its clip."""
@@ -78,7 +74,7 @@ def ik_live(
 ) -> tuple[InteractionEnv, Controller, tuple[torch.Tensor, torch.Tensor]]:
     """(env of one world, the IK-retargeting baseline PD-tracked by it, the agents' starting joint
     coordinates [coords_a] each): the baseline of ``agents`` on ``graph``."""
-    env = make_env(agents, graph, 1, device, 0, _whole_clip(EnvConfig(), graph))
+    env = make_env(agents, graph, 1, device, 0, EnvConfig(episode_seconds=graph.clip.duration + EPISODE_MARGIN_S))
     trajectories = ik_trajectories(graph.clip, env.embodiments)
     start = (torch.as_tensor(trajectories[0][0], device=device), torch.as_tensor(trajectories[1][0], device=device))
     return env, ik_controller(env, trajectories), start
@@ -117,8 +113,6 @@ def start_viewer(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT):
     """A ``newton.viewer.ViewerViser`` serving on ``host``:``port`` (its ``url`` is the page); a
     BuddyError if that port is taken."""
     check_port_free(host, port)
-    from newton.viewer import ViewerViser
-
     with contextlib.redirect_stdout(io.StringIO()):  # viser's banner: the caller prints the address itself
         viewer = ViewerViser(host=host, port=port, label="buddy-warp live", verbose=False)
     if viewer.server.get_port() != port:  # taken between the check and the start
@@ -145,7 +139,9 @@ def aim_camera(viewer, graph: EmbeddedGraph) -> None:
     viewer.set_camera(wp.vec3(*(middle - CAMERA_DISTANCE * front)), CAMERA_PITCH_DEG, CAMERA_YAW_DEG)
 
 
-def overlay_lines(graph: EmbeddedGraph, frame: int, vertices: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def overlay_lines(
+    graph: EmbeddedGraph, frame: int, vertices: np.ndarray
+) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """What is drawn over the bodies at reference ``frame``, by name: (starts [n, 3], ends [n, 3],
     colours [n, 3] in [0, 1]). "demonstration/person{p}": person p's bones; "graph/edges": the
     graph's edges of that frame between the agents' ``vertices`` [2, 22, 3] (vertex i of agent 0 to
@@ -160,7 +156,9 @@ def overlay_lines(graph: EmbeddedGraph, frame: int, vertices: np.ndarray) -> dic
     return lines
 
 
-def _draw(viewer, env: InteractionEnv, vertex_body: np.ndarray, vertex_offset: np.ndarray, frame: int, time_s: float) -> None:
+def _draw(
+    viewer, env: InteractionEnv, vertex_body: np.ndarray, vertex_offset: np.ndarray, frame: int, time_s: float
+) -> None:
     body_q = env.body_q[0].detach().cpu().numpy()[None]  # [1, bodies, 7]
     vertices = vertex_positions(body_q, vertex_body, vertex_offset)[0]  # [2, 22, 3]
     viewer.begin_frame(time_s)

@@ -247,13 +247,16 @@ class RunFolder:
     ) -> tuple[dict[str, Any], InteractionEnv, HierarchicalActorCritic, dict[str, Any]]:
         """(run info, env, policy with the checkpoint's parameters in eval mode, checkpoint state):
         the run's env rebuilt from its own ``env_config`` (``env_overrides`` replace fields, e.g. a
-        longer ``episode_seconds`` for a whole-clip playback)."""
+        longer ``episode_seconds`` for a whole-clip playback, or another ``physics``). A run trained
+        on the CPU's mujoco_c is rebuilt on mujoco_warp on a GPU: the same MuJoCo model and step."""
         from dataclasses import replace
 
         self.check()
         info = self.info()
         agents = self.agents()
         config = replace(self.env_config(), **env_overrides)
+        if config.physics == "mujoco_c" and device.startswith("cuda"):
+            config = replace(config, physics="mujoco_warp")
         env = make_env(agents, self.eig(), worlds, device, seed, config)
         policy = make_policy(env, agents, self.policy_config()).to(device)
         state = self.load_checkpoint(device)

@@ -95,7 +95,9 @@ class PairMotion:
         if v.ndim != 4 or v.shape[1:] != (2, NUM_JOINTS, 3) or v.shape[0] < 2:
             raise BuddyError(f"PairMotion: vertices must be [T >= 2, 2, {NUM_JOINTS}, 3], got {list(v.shape)}")
         T = v.shape[0]
-        arrays = {"heading": (T, 2), "root_height": (T, 2), "root_up": (T, 2), "lengths": (2,), "fall_height": (2,), "valid": (T,)}
+        arrays = {
+            "heading": (T, 2), "root_height": (T, 2), "root_up": (T, 2), "lengths": (2,), "fall_height": (2,), "valid": (T,),
+        }
         set_ = object.__setattr__
         set_(self, "vertices", v)
         for name, shape in arrays.items():

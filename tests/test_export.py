@@ -19,15 +19,9 @@ from pxr import Usd, UsdGeom  # noqa: E402
 
 from buddy_warp.clip import InteractionClip  # noqa: E402
 from buddy_warp.eig import EmbeddedGraph  # noqa: E402
-from buddy_warp.export import (  # noqa: E402
-    AgentTrajectory,
-    ExportError,
-    agent_trajectory_from_model,
-    articulation_bodies,
-    validate_usd,
-    write_rrd,
-    write_usd,
-)
+from buddy_warp.export.recording import write_rrd  # noqa: E402
+from buddy_warp.export.trajectory import AgentTrajectory, agent_trajectory_from_model, articulation_bodies  # noqa: E402
+from buddy_warp.export.usd import ExportError, validate_usd, write_usd  # noqa: E402
 from buddy_warp.skeleton import BONES, JOINT_INDEX, NUM_JOINTS, axis_angle_to_matrix, forward_kinematics  # noqa: E402
 
 FRAMES = 9

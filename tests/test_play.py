@@ -238,22 +238,39 @@ def wait_for_address(proc: subprocess.Popen) -> str:
 
 #: a pixel counts as coloured when its channels spread this far apart (the floor and the grid are grey)
 SATURATED = 60
+#: how long the page may take to show the scene (meshes and frames arrive over the websocket)
+RENDER_S = 90
 
 
 def coloured_near(rgb: np.ndarray, color: tuple[float, float, float], tolerance: float = 40.0) -> np.ndarray:
     return np.linalg.norm(rgb - np.asarray(color) * 255.0, axis=-1) < tolerance
 
 
+def what_the_canvas_lacks(png: Path) -> list[str]:
+    """Why the screenshot ``png`` (1280 x 720) does not show the scene; empty when it does."""
+    from matplotlib.image import imread
+
+    rgb = (imread(png)[..., :3] * 255.0).astype(np.float64)  # [720, 1280, 3]
+    # the camera looks at the pair's midpoint: the middle of the canvas, left of the controls panel
+    middle = rgb[150:650, 340:900]
+    if middle.std() < 10.0:
+        return [f"the canvas is blank (pixel std {middle.std():.1f})"]
+    ghosts = [coloured_near(middle, PERSON_COLORS[p]) for p in range(2)]
+    spread = middle.max(axis=-1) - middle.min(axis=-1)
+    bodies = int(((spread > SATURATED) & ~ghosts[0] & ~ghosts[1]).sum())
+    lacks = [f"person {p}'s ghost ({int(g.sum())} pixels of its colour)" for p, g in enumerate(ghosts) if g.sum() < 50]
+    return lacks + ([f"the bodies ({bodies} coloured pixels besides the ghosts)"] if bodies < 2000 else [])
+
+
 @pytest.mark.skipif(not CHROMIUM.exists(), reason="no browser: Debian's chromium is not installed (.ci/run installs it)")
 def test_page_shows_the_bodies_and_the_ghosts_in_a_headless_browser(tiny_run, tmp_path):
     sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (the [test] extra has it)")
-    from matplotlib.image import imread
 
     port = free_port()
     proc = start_play(["--run", str(tiny_run), "--port", str(port)], tmp_path / "stderr.txt")
+    shot = tmp_path / "page.png"
     try:
         url = wait_for_address(proc)
-        shot = tmp_path / "page.png"
         with sync_api.sync_playwright() as pw:
             # Playwright gives the browser a new empty profile; the flags keep it off every network
             browser = pw.chromium.launch(
@@ -264,26 +281,21 @@ def test_page_shows_the_bodies_and_the_ghosts_in_a_headless_browser(tiny_run, tm
             try:
                 page = browser.new_page(viewport={"width": 1280, "height": 720})
                 page.goto(url)
-                page.wait_for_selector("canvas", timeout=60_000)
-                page.wait_for_function("document.body.innerText.includes('Pause')", timeout=60_000)
-                time.sleep(4.0)  # the scene's meshes and the first frames arrive over the websocket
-                page.screenshot(path=str(shot))
+                page.wait_for_selector("canvas", timeout=RENDER_S * 1000)
+                deadline = time.monotonic() + RENDER_S
+                while True:
+                    page.screenshot(path=str(shot))
+                    lacks = what_the_canvas_lacks(shot)
+                    if not lacks or time.monotonic() > deadline:
+                        break
+                    time.sleep(1.0)
             finally:
                 browser.close()
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=60)
     finally:
         stop(proc)
+    assert not lacks, f"the page does not show {'; '.join(lacks)}: see {shot}"
     err = (tmp_path / "stderr.txt").read_text()
     assert proc.returncode == 130 and err.strip().splitlines()[-1] == "interrupted", err
     assert can_listen(port)  # the server is gone
-
-    rgb = (imread(shot)[..., :3] * 255.0).astype(np.float64)  # [720, 1280, 3]
-    # the camera looks at the pair's midpoint: the middle of the canvas, left of the controls panel
-    middle = rgb[150:650, 340:900]
-    assert middle.std() > 10.0, "the canvas is blank"
-    ghosts = [int(coloured_near(middle, PERSON_COLORS[p]).sum()) for p in range(2)]
-    spread = middle.max(axis=-1) - middle.min(axis=-1)
-    bodies = (spread > SATURATED) & ~coloured_near(middle, PERSON_COLORS[0]) & ~coloured_near(middle, PERSON_COLORS[1])
-    assert min(ghosts) > 50, f"demonstration ghosts not drawn: {ghosts} pixels of each person's colour"
-    assert bodies.sum() > 2000, f"bodies not drawn: {int(bodies.sum())} coloured pixels besides the ghosts"

@@ -77,7 +77,9 @@ def build_evaluate_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=3,
                    help="models trained per variant, with training seeds --seed, --seed+1, ...; the score "
                    "is their mean (default 3: one model's score varies with the seed)")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads of the rollouts (default 1; 0: torch's choice)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes training the models side by side, one torch thread each (default 1); "
+                   "the numbers do not depend on it")
     return p
 
 
@@ -143,7 +145,7 @@ def ship(args: argparse.Namespace) -> None:
 
 
 def evaluate(args: argparse.Namespace) -> None:
-    _check_counts(args, ("iterations", "starts", "frames", "seeds"))
+    _check_counts(args, ("iterations", "starts", "frames", "seeds", "workers"))
     start = time.perf_counter()
     clip = _clip(args)
     from buddy_warp.embedding.ablation import AblationConfig, run_ablation
@@ -157,7 +159,7 @@ def evaluate(args: argparse.Namespace) -> None:
     if args.iterations is not None:
         embed_config.iterations = args.iterations
     config = AblationConfig(starts=args.starts, frames=args.frames, seed=args.seed, seeds=args.seeds)
-    result = run_ablation(clip, mvae, embed_config, config, device=args.device)
+    result = run_ablation(clip, mvae, embed_config, config, device=args.device, workers=args.workers)
     names = [v.name for v in ABLATION_VARIANTS]
     result["scene"] = clip.scene
     result["embed_config"] = asdict(embed_config)
@@ -176,12 +178,7 @@ def evaluate(args: argparse.Namespace) -> None:
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["evaluate"]:
-        args = build_evaluate_parser().parse_args(argv[1:])
-        if args.threads > 0:
-            import torch
-
-            torch.set_num_threads(args.threads)
-        evaluate(args)
+        evaluate(build_evaluate_parser().parse_args(argv[1:]))
     elif argv[:1] == ["ship"]:
         ship(build_ship_parser().parse_args(argv[1:]))
     else:

@@ -31,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=16, help="random-start episodes per controller")
     p.add_argument("--json", default=None, help="output JSON (default RUN/evaluation.json)")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--physics", default=None, choices=("mujoco_c", "mujoco_warp", "auto"),
+                   help="physics to evaluate on (default: the run's own; e.g. mujoco_c for a run trained on a GPU)")
     p.add_argument("--verbose", action="store_true", help="show Warp's start-up and module-load messages")
     return p
 
@@ -41,7 +43,7 @@ def main(argv: list[str] | None = None) -> None:
     configure_output(args.verbose)
     check_device(args.device)
     torch.set_num_threads(1)
-    report = evaluate_run(args.run, args.episodes, args.json, args.device)
+    report = evaluate_run(args.run, args.episodes, args.json, args.device, args.physics)
     print(summary_table(report), file=sys.stderr)
     print(json.dumps(report["interaction_reward"]))
 

@@ -33,7 +33,6 @@ from buddy_warp.embedding import graph_for_clip
 from buddy_warp.env import EnvConfig
 from buddy_warp.errors import BuddyError, report_errors
 from buddy_warp.evaluation import evaluate_run, summary_table
-from buddy_warp.export.runs import export_run
 from buddy_warp.mujoco_c import PHYSICS, resolve_physics
 from buddy_warp.rl import OnPolicyRunner, PolicyConfig, PPOConfig, RunnerConfig
 from buddy_warp.rl.runner import rank, world_size
@@ -182,6 +181,9 @@ def main(argv: list[str] | None = None) -> None:
     if rank() != 0 or args.no_eval:
         return
     report = evaluate_run(folder.path, episodes=args.eval_episodes, device=args.device)
+    # imported here: the exports need USD and rerun, which a --no-eval run (a GPU image, say) may lack
+    from buddy_warp.export.runs import export_run
+
     written = export_run(folder.path, device=args.device, progress=not args.no_progress)
     print(pipeline.finished_run_message(folder, report, summary_table(report), written))
 

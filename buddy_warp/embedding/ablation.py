@@ -18,7 +18,9 @@ plus 3 edges drawn at random once and fixed for the whole clip (so ER and E4 rea
 
 from __future__ import annotations
 
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -36,6 +38,7 @@ from buddy_warp.embedding.embed import (
 )
 from buddy_warp.embedding.mvae import MVAE
 from buddy_warp.embedding.pose import integrate, to_local
+from buddy_warp.embedding.reproducible import reproducible_torch
 from buddy_warp.embedding.selector import ABLATION_VARIANTS, GraphVariant, InteractionPredictor
 from buddy_warp.skeleton import JOINT_INDEX, NUM_JOINTS
 
@@ -121,6 +124,24 @@ def region_frequency(selection: np.ndarray) -> np.ndarray:
     return counts / total if total > 0 else counts
 
 
+def _score(
+    clip: InteractionClip, variant: GraphVariant, mvae: MVAE, embed_config: EmbedConfig, starts: np.ndarray,
+    config: AblationConfig, device: str, progress: bool,
+) -> dict:
+    """Train one model of ``variant`` and roll it out from ``starts``: world errors [S, frames], the
+    mean local and root errors, the region counts of its selection, the seconds of each part."""
+    t0 = time.perf_counter()
+    predictor, _ = train_embedding(clip, variant, mvae, embed_config, device, progress)
+    t1 = time.perf_counter()
+    data = clip_tensors(clip, mvae, device)
+    with reproducible_torch(embed_config.seed):
+        errors = rollout_errors(predictor, mvae, data, starts, config.frames, config.chunk)
+        counts = (region_counts(demonstration_selection(predictor, data))
+                  if variant.mode == "learned" and variant.edges > 1 else np.zeros((len(BODY_REGIONS),) * 2))
+    return {"world": errors["world"], "local": float(errors["local"].mean()), "root": float(errors["root"].mean()),
+            "counts": counts, "train_s": t1 - t0, "rollout_s": time.perf_counter() - t1}
+
+
 def run_ablation(
     clip: InteractionClip,
     mvae: MVAE,
@@ -129,8 +150,10 @@ def run_ablation(
     variants: tuple[GraphVariant, ...] = ABLATION_VARIANTS,
     device: str = "cpu",
     progress: bool = True,
+    workers: int = 1,
 ) -> dict:
-    """Train and score each variant, ``config.seeds`` times (training seeds embed_config.seed + i).
+    """Train and score each variant, ``config.seeds`` times (training seeds embed_config.seed + i),
+    each model in one of ``workers`` processes (1: in this one).
 
     Returns ``{name: mse, ...}`` (world joint MSE, mean over the seeds, starts and frames) and
     ``"per_seed": {name: [mse of each seed]}``, ``"std": {name: std over the seeds}``, ``"curves":
@@ -145,35 +168,34 @@ def run_ablation(
         raise BuddyError(f"{clip.source}: {data.num_frames} frames, need at least {config.frames + 2} for the rollouts")
     if config.seeds < 1:
         raise BuddyError(f"the ablation needs at least one training seed, got {config.seeds}")
+    if workers < 1:
+        raise BuddyError(f"--workers must be at least 1, got {workers}")
     starts = np.random.default_rng(config.seed).integers(0, data.num_frames - config.frames - 1, size=config.starts)
     seeds = [embed_config.seed + i for i in range(config.seeds)]
+    jobs = [(clip, variant, mvae, replace(embed_config, seed=seed), starts, config, device, progress)
+            for variant in variants for seed in seeds]
+    if workers == 1:
+        scored = [_score(*job) for job in jobs]
+    else:
+        # each model trains on one thread in its own process (reproducible_torch): the same numbers
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            scored = list(pool.map(_score, *zip(*jobs)))
     result: dict = {key: {} for key in ("per_seed", "std", "curves", "median", "local", "root", "train_s",
                                         "rollout_s", "regions")}
-    for variant in variants:
-        world, local, root, train_s, rollout_s = [], [], [], 0.0, 0.0
-        counts = np.zeros((len(BODY_REGIONS), len(BODY_REGIONS)))
-        for seed in seeds:
-            t0 = time.perf_counter()
-            predictor, _ = train_embedding(clip, variant, mvae, replace(embed_config, seed=seed), device, progress)
-            t1 = time.perf_counter()
-            errors = rollout_errors(predictor, mvae, data, starts, config.frames, config.chunk)
-            train_s += t1 - t0
-            rollout_s += time.perf_counter() - t1
-            world.append(errors["world"])
-            local.append(float(errors["local"].mean()))
-            root.append(float(errors["root"].mean()))
-            if variant.mode == "learned" and variant.edges > 1:
-                counts += region_counts(demonstration_selection(predictor, data))
+    for v, variant in enumerate(variants):
+        runs = scored[v * len(seeds) : (v + 1) * len(seeds)]
+        world = [r["world"] for r in runs]
+        counts = sum(r["counts"] for r in runs)
         per_seed = [float(w.mean()) for w in world]
         result[variant.name] = float(np.mean(per_seed))
         result["per_seed"][variant.name] = per_seed
         result["std"][variant.name] = float(np.std(per_seed))
         result["curves"][variant.name] = np.mean([w.mean(0) for w in world], 0).tolist()
         result["median"][variant.name] = float(np.median(np.concatenate([w.mean(1) for w in world])))
-        result["local"][variant.name] = float(np.mean(local))
-        result["root"][variant.name] = float(np.mean(root))
-        result["train_s"][variant.name] = round(train_s, 2)
-        result["rollout_s"][variant.name] = round(rollout_s, 2)
+        result["local"][variant.name] = float(np.mean([r["local"] for r in runs]))
+        result["root"][variant.name] = float(np.mean([r["root"] for r in runs]))
+        result["train_s"][variant.name] = round(sum(r["train_s"] for r in runs), 2)
+        result["rollout_s"][variant.name] = round(sum(r["rollout_s"] for r in runs), 2)
         if counts.sum() > 0:
             result["regions"][variant.name] = (counts / counts.sum()).tolist()
     result["region_names"] = list(BODY_REGIONS)

@@ -57,6 +57,24 @@ def character_frame_graph(positions: torch.Tensor, root_xy: torch.Tensor, yaw: t
         return full_graph_features(pos_a, pos_b).reshape(B, 2, NUM_EDGES, EDGE_DIM)
 
 
+def nearest_edges(graph: torch.Tensor) -> torch.Tensor:
+    """graph [N, 484, 6] raw features -> [N, 484] bool: for each partner vertex j, the edge from the
+    character's own vertex nearest to it (edge i*22 + j, i the argmin of the edge length over i).
+
+    The learned heads pick among these. Given the character's own pose, which the predictor reads
+    anyway, the edges i -> j of every own vertex i carry the same information (the partner's vertex
+    j), so the prediction loss cannot tell them apart and the own end is left to rounding; the
+    shortest of them is the relation the interaction acts through (the held hand, the fist at the
+    partner's head), and the one the imitation reward should keep.
+    """
+    length = graph[..., :3].norm(dim=-1).reshape(-1, NUM_JOINTS, NUM_JOINTS)  # [N, own i, partner j]
+    own = length.argmin(1)  # [N, 22]
+    partner = torch.arange(NUM_JOINTS, device=graph.device)
+    allowed = torch.zeros(graph.shape[0], NUM_EDGES, dtype=torch.bool, device=graph.device)
+    allowed.scatter_(1, own * NUM_JOINTS + partner, True)
+    return allowed
+
+
 def world_edge_index(selection: np.ndarray, character: int = 0) -> np.ndarray:
     """Edge numbers [..., k] of ``character``'s own graph -> edge_index [..., k, 2] as
     (vertex of character 1, vertex of character 2)."""
@@ -70,12 +88,15 @@ class GraphVariant:
     """Which edges feed the graph encoder.
 
     mode: "none" (no graph: E0), "learned" (``edges`` heads, head 0 the root edge: E1, E4, E8),
-    "full" (all 484 edges: EF), "random" (root plus ``edges - 1`` random edges fixed for the clip: ER).
+    "full" (all 484 edges: EF), "random" (root plus ``edges - 1`` random edges fixed for the clip: ER),
+    "fixed" (the edge numbers ``fixed`` of the character's own graph at every frame, ``edges`` of
+    them: what given edges are worth to the prediction).
     """
 
     name: str
     mode: str
     edges: int
+    fixed: tuple[int, ...] = ()
 
     @property
     def feature_count(self) -> int:
@@ -153,9 +174,11 @@ class EdgeSelector(nn.Module):
         return dot * (self.log_scale.exp() / math.sqrt(self.key_dim)) + self.prior[:learned]
 
     def forward(
-        self, pose: torch.Tensor, graph: torch.Tensor, generator: torch.Generator | None = None
+        self, pose: torch.Tensor, graph: torch.Tensor, generator: torch.Generator | None = None,
+        candidates: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, Selection]:
-        """pose [N, 69], graph [N, 484, 7] -> (attention [N, heads, 484], Selection); see the class doc.
+        """pose [N, 69], graph [N, 484, 7], candidates [N, 484] bool (the edges a learned head may
+        pick; default all) -> (attention [N, heads, 484], Selection); see the class doc.
         ``generator`` draws the Gumbel noise of training mode."""
         N = pose.shape[0]
         root = torch.zeros(N, 1, NUM_EDGES, dtype=graph.dtype, device=graph.device)
@@ -169,6 +192,8 @@ class EdgeSelector(nn.Module):
             logits = logits - self.noise_scale * torch.log(-torch.log(uniform))
         relaxed = self.training and not self.hard
         taken = root[:, 0] > 0
+        if candidates is not None:
+            taken = taken | ~candidates
         attention, onehots, softs = [root], [root], [root]
         indices = [torch.full((N,), ROOT_EDGE, dtype=torch.long, device=graph.device)]
         for h in range(self.heads - 1):
@@ -205,6 +230,8 @@ class InteractionPredictor(nn.Module):
             rng = np.random.default_rng(seed)
             picks = rng.choice(np.arange(1, NUM_EDGES), size=variant.edges - 1, replace=False)
             fixed = torch.as_tensor(np.concatenate([[ROOT_EDGE], picks]), dtype=torch.long)
+        elif variant.mode == "fixed":
+            fixed = torch.as_tensor(variant.fixed, dtype=torch.long)
         else:
             fixed = torch.zeros(0, dtype=torch.long)
         self.register_buffer("fixed_edges", fixed)
@@ -254,11 +281,12 @@ class InteractionPredictor(nn.Module):
             features = graph.new_zeros(pose.shape[0], 0)
         elif mode == "full":
             features = graph.reshape(pose.shape[0], -1)
-        elif mode == "random":
+        elif mode in ("random", "fixed"):
             features = graph[:, self.fixed_edges].reshape(pose.shape[0], -1)
         else:
             length = (raw[..., :3].norm(dim=-1, keepdim=True) - self.length_mean) / self.length_std
-            attention, selection = self.selector(pose, torch.cat([graph, length], -1), generator)
+            attention, selection = self.selector(pose, torch.cat([graph, length], -1), generator,
+                                                 nearest_edges(raw))
             features = torch.einsum("nhe,nef->nhf", attention, graph).reshape(pose.shape[0], -1)
         z = self.graph_encoder(torch.cat([pose, features], -1))
         pred = self.decoder(pose, z)

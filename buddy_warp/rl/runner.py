@@ -172,10 +172,11 @@ class OnPolicyRunner:
         """Fill the storage with one rollout; returns the last observation and rollout statistics."""
         storage, policy = self.storage, self.policy
         storage.clear()
-        sums = {"reward": 0.0, "r_ic": 0.0}
-        finished_lengths: list[torch.Tensor] = []
-        falls = 0.0
-        ended = 0.0
+        # statistics accumulate on the device: the rollout makes no host round trip per step
+        zero = torch.zeros((), dtype=torch.float64, device=self.device)
+        reward_sum, r_ic_sum, falls, ended = zero.clone(), zero.clone(), zero.clone(), zero.clone()
+        length_sum = zero.clone()
+        has_r_ic = True
         for _ in range(storage.steps):
             actor_obs = torch.cat(obs["agent"], dim=-1)
             critic_obs = obs["critic"]
@@ -193,23 +194,26 @@ class OnPolicyRunner:
                 actor_obs, critic_obs, actions, log_probs, values, scaled, done, time_out & done,
                 distribution.mean, distribution.stddev,
             )
-            sums["reward"] += reward.mean().item()
-            sums["r_ic"] += info["r_ic"].mean().item() if "r_ic" in info else float("nan")
+            reward_sum += reward.mean()
+            has_r_ic = has_r_ic and "r_ic" in info
+            if has_r_ic:
+                r_ic_sum += info["r_ic"].mean()
             episode["length"] += 1
-            if done.any():
-                finished_lengths.append(episode["length"][done].float())
-                falls += (done & ~time_out).sum().item()
-                ended += done.sum().item()
-                episode["length"][done] = 0
+            falls += (done & ~time_out).sum()
+            ended += done.sum()
+            length_sum += torch.where(done, episode["length"], 0).sum()
+            episode["length"].masked_fill_(done, 0)
             obs = next_obs
         with torch.no_grad():
             last_values = policy.value(obs["critic"])
         storage.compute_returns(last_values, self.ppo.config.gamma, self.ppo.config.lam)
-        if finished_lengths:
-            self.last_episode_length = torch.cat(finished_lengths).mean().item()
+        totals = torch.stack((reward_sum, r_ic_sum, falls, ended, length_sum)).tolist()
+        reward_total, r_ic_total, falls, ended, length_total = totals
+        if ended:
+            self.last_episode_length = length_total / ended
         stats = {
-            "mean_reward": sums["reward"] / storage.steps,
-            "r_ic": sums["r_ic"] / storage.steps,
+            "mean_reward": reward_total / storage.steps,
+            "r_ic": r_ic_total / storage.steps if has_r_ic else float("nan"),
             # episodes that ended in this rollout; the last such mean where none did (NaN before any)
             "episode_length": self.last_episode_length,
             "fall_fraction": falls / ended if ended else 0.0,
