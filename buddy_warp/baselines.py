@@ -49,6 +49,16 @@ def _trajectory_tensors(env: InteractionEnv, trajectories: Sequence) -> list[tor
     return traj
 
 
+def policy_controller(env: InteractionEnv, policy) -> Controller:
+    """A trained hierarchy's mean actions (``HierarchicalActorCritic``), clamped to the action range."""
+
+    def act(obs: Obs) -> list[torch.Tensor]:
+        mean = policy.act(torch.cat(obs["agent"], dim=-1), deterministic=True)
+        return [a.clamp(-1.0, 1.0) for a in policy.split_actions(mean)]
+
+    return act, env.step
+
+
 def zero_controller(env: InteractionEnv) -> Controller:
     """The zero action: every position-driven joint targets its neutral angle, every wheel stands."""
     zeros = [torch.zeros(env.num_worlds, n, device=env.device) for n in env.action_dims]

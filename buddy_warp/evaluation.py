@@ -24,14 +24,13 @@ import numpy as np
 import torch
 
 from buddy_warp.atomic import atomic_path, write_text_atomic
-from buddy_warp.baselines import Controller, ik_controller, ik_trajectories, zero_controller
+from buddy_warp.baselines import Controller, ik_controller, ik_trajectories, policy_controller, zero_controller
 from buddy_warp.env import InteractionEnv
 from buddy_warp.errors import BuddyError
 from buddy_warp.export.playback import record_env, vertex_positions, vertex_table
-from buddy_warp.export.runs import EPISODE_MARGIN_S
-from buddy_warp.pipeline import EVALUATION_NAME, RunFolder
+from buddy_warp.pipeline import EPISODE_MARGIN_S, EVALUATION_NAME, RunFolder
 from buddy_warp.quat import yaw_of
-from buddy_warp.rl import HierarchicalActorCritic, evaluate_episodes
+from buddy_warp.rl import evaluate_episodes
 from buddy_warp.rl.runner import METRICS_NAME
 from buddy_warp.semantics import (
     PairMotion,
@@ -146,7 +145,7 @@ def whole_clip_motions(
     seconds = folder.eig().clip.duration + EPISODE_MARGIN_S
     _, env, policy, _ = folder.rebuild(1, device, EVALUATION_SEED, episode_seconds=seconds, **overrides)
     bodies = AgentBodies(env)
-    policy_act = _policy_actions(policy)
+    policy_act, _ = policy_controller(env, policy)
     zero_act, zero_step = zero_controller(env)
     ik_act, ik_step = ik_controller(env, trajectories)
     plays = {
@@ -196,14 +195,6 @@ def semantic_report(
     }
 
 
-def _policy_actions(policy: HierarchicalActorCritic):
-    def act(obs: dict) -> list[torch.Tensor]:
-        mean = policy.act(torch.cat(obs["agent"], dim=-1), deterministic=True)
-        return [a.clamp(-1.0, 1.0) for a in policy.split_actions(mean)]
-
-    return act
-
-
 def evaluate_run(
     run_dir: str | Path,
     episodes: int = 16,
@@ -222,7 +213,7 @@ def evaluate_run(
     info, env, policy, state = folder.rebuild(worlds, device, EVALUATION_SEED, **overrides)
     trajectories = ik_trajectories(env.eig.clip, env.embodiments)
     controllers: dict[str, Controller] = {
-        "policy": (_policy_actions(policy), env.step),
+        "policy": policy_controller(env, policy),
         "zero_action": zero_controller(env),
         "ik_retarget": ik_controller(env, trajectories),
     }

@@ -27,14 +27,13 @@ import torch
 import warp as wp
 from newton.viewer import ViewerViser
 
-from buddy_warp.baselines import Controller, ik_controller, ik_trajectories
+from buddy_warp.baselines import Controller, ik_controller, ik_trajectories, policy_controller
 from buddy_warp.eig import EmbeddedGraph
 from buddy_warp.env import EnvConfig, InteractionEnv
 from buddy_warp.errors import BuddyError
 from buddy_warp.export.colors import PERSON_COLORS, edge_colors
 from buddy_warp.export.playback import vertex_positions, vertex_table
-from buddy_warp.export.runs import EPISODE_MARGIN_S
-from buddy_warp.pipeline import RunFolder, make_env
+from buddy_warp.pipeline import EPISODE_MARGIN_S, RunFolder, make_env
 from buddy_warp.skeleton import BONES
 
 DEFAULT_HOST = "127.0.0.1"
@@ -51,22 +50,12 @@ CAMERA_DISTANCE = 5.0  # the viewer's first pivot distance: the pivot lands on t
 PAUSED_POLL_S = 0.05
 
 
-def _policy_controller(env: InteractionEnv, policy) -> Controller:
-    """The policy's mean actions, clamped to the action range."""
-
-    def act(obs: dict) -> list[torch.Tensor]:
-        mean = policy.act(torch.cat(obs["agent"], dim=-1), deterministic=True)
-        return [a.clamp(-1.0, 1.0) for a in policy.split_actions(mean)]
-
-    return act, env.step
-
-
 def policy_live(folder: RunFolder, device: str = "cpu") -> tuple[InteractionEnv, Controller, None]:
     """(env of one world, the run's policy as a controller, no start pose): the run rebuilt from its
     folder, episodes as long as its clip."""
     graph = folder.eig()
     _, env, policy, _ = folder.rebuild(1, device, 0, episode_seconds=graph.clip.duration + EPISODE_MARGIN_S)
-    return env, _policy_controller(env, policy), None
+    return env, policy_controller(env, policy), None
 
 
 def ik_live(

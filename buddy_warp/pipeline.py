@@ -39,6 +39,8 @@ RUN_NAME = "run.json"
 EIG_NAME = "eig.npz"
 EVALUATION_NAME = "evaluation.json"
 PRETRAINED_NAME = "low_level.pt"
+#: seconds of episode beyond the clip in a whole-clip playback, so the time limit never cuts it short
+EPISODE_MARGIN_S = 1.0
 
 
 def parse_agents(text: str | None, default: tuple[str, str]) -> tuple[str, str]:

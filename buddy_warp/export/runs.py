@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from buddy_warp.baselines import ik_controller, ik_trajectories
+from buddy_warp.baselines import ik_controller, ik_trajectories, policy_controller
 from buddy_warp.eig import EmbeddedGraph
 from buddy_warp.embodiments import get_embodiment
 from buddy_warp.env import EnvConfig
@@ -27,14 +27,12 @@ from buddy_warp.export.playback import Playback, play_kinematic, playback_of_wor
 from buddy_warp.export.recording import write_rrd
 from buddy_warp.export.usd import write_usd
 from buddy_warp.export.video import DEFAULT_VIDEO_SIZE, VIDEO_SUFFIXES, write_video
-from buddy_warp.pipeline import RunFolder, make_env
+from buddy_warp.pipeline import EPISODE_MARGIN_S, RunFolder, make_env
 from buddy_warp.world import build_pair_world
 
 USD_SUFFIXES = (".usda", ".usdc", ".usd")
 RRD_SUFFIXES = (".rrd",)
 RUN_VIDEO = "video.mp4"  # a run's video, beside its export.usda and export.rrd
-#: seconds of episode beyond the clip, so the env's time limit never cuts a playback short
-EPISODE_MARGIN_S = 1.0
 
 
 def check_output(path: Path, flag: str, suffixes: tuple[str, ...]) -> Path:
@@ -69,12 +67,9 @@ def policy_playback(folder: RunFolder, device: str = "cpu", progress: bool = Tru
     graph = folder.eig()
     _, env, policy, state = folder.rebuild(1, device, 0, episode_seconds=graph.clip.duration + EPISODE_MARGIN_S)
 
-    def advance(obs: dict, step: int):
-        mean = policy.act(torch.cat(obs["agent"], dim=-1), deterministic=True)
-        return env.step([a.clamp(-1.0, 1.0) for a in policy.split_actions(mean)])
-
+    act, step = policy_controller(env, policy)
     source = f"policy {folder.path} (iteration {int(state.get('iteration', -1))})"
-    return _playback_from_env(env, advance, None, source, progress)
+    return _playback_from_env(env, lambda obs, s: step(act(obs)), None, source, progress)
 
 
 def ik_playback(graph: EmbeddedGraph, agents: tuple[str, str], device: str = "cpu", progress: bool = True) -> Playback:
