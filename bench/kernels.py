@@ -30,6 +30,7 @@ from tqdm import tqdm
 
 from buddy_warp.atomic import write_text_atomic
 from buddy_warp.errors import BuddyError, report_errors
+from buddy_warp.quat import quat_rotate
 from kernels.interaction_graph import full_graph_features
 from kernels.rewards import ROOT_EDGE_XY_EPS, FusedInteractionReward, RewardWeights, fused_interaction_reward
 
@@ -69,13 +70,6 @@ def numpy_full_graph(pos_a: np.ndarray, pos_b: np.ndarray) -> np.ndarray:
     return np.concatenate([b - a, 0.5 * (a + b)], axis=-1).reshape(pos_a.shape[0], -1, 6)
 
 
-def torch_quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate v [..., 3] by unit quaternions q [..., 4] (xyzw)."""
-    qv, qw = q[..., :3], q[..., 3:]
-    t = 2.0 * torch.linalg.cross(qv, v, dim=-1)
-    return v + qw * t + torch.linalg.cross(qv, t, dim=-1)
-
-
 def torch_fused_reward(body_q, vertex_body, vertex_offset, ref_edge_index, ref_features, frame, L_sim, L_ref):
     """The fused reward composed from torch ops; body_q [n, 7], vertex_body int64."""
     t = frame.long().clamp(0, ref_features.shape[0] - 1)
@@ -83,8 +77,8 @@ def torch_fused_reward(body_q, vertex_body, vertex_offset, ref_edge_index, ref_f
     world = torch.arange(frame.shape[0], device=frame.device)[:, None]
     ia, ib = edges[..., 0], edges[..., 1]
     qa, qb = body_q[vertex_body[world, 0, ia]], body_q[vertex_body[world, 1, ib]]
-    pa = qa[..., :3] + torch_quat_rotate(qa[..., 3:], vertex_offset[world, 0, ia])
-    pb = qb[..., :3] + torch_quat_rotate(qb[..., 3:], vertex_offset[world, 1, ib])
+    pa = qa[..., :3] + quat_rotate(qa[..., 3:], vertex_offset[world, 0, ia])
+    pb = qb[..., :3] + quat_rotate(qb[..., 3:], vertex_offset[world, 1, ib])
     s, ref = pb - pa, ref_features[t]
     ls, lr = L_sim[:, None], L_ref[:, None]
     d_l = (torch.linalg.vector_norm(s, dim=-1) / ls - torch.linalg.vector_norm(ref[..., :3], dim=-1) / lr).abs().sum(1)
@@ -99,20 +93,14 @@ def torch_fused_reward(body_q, vertex_body, vertex_offset, ref_edge_index, ref_f
     return reward, torch.stack([d_l, d_ed, d_cp, d_l], dim=1)
 
 
-def numpy_quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    qv, qw = q[..., :3], q[..., 3:]
-    t = 2.0 * np.cross(qv, v)
-    return v + qw * t + np.cross(qv, t)
-
-
 def numpy_fused_reward(body_q, vertex_body, vertex_offset, ref_edge_index, ref_features, frame, L_sim, L_ref):
     t = np.clip(frame, 0, ref_features.shape[0] - 1)
     edges = ref_edge_index[t]
     world = np.arange(frame.shape[0])[:, None]
     ia, ib = edges[..., 0], edges[..., 1]
     qa, qb = body_q[vertex_body[world, 0, ia]], body_q[vertex_body[world, 1, ib]]
-    pa = qa[..., :3] + numpy_quat_rotate(qa[..., 3:], vertex_offset[world, 0, ia])
-    pb = qb[..., :3] + numpy_quat_rotate(qb[..., 3:], vertex_offset[world, 1, ib])
+    pa = qa[..., :3] + quat_rotate(qa[..., 3:], vertex_offset[world, 0, ia])
+    pb = qb[..., :3] + quat_rotate(qb[..., 3:], vertex_offset[world, 1, ib])
     s, ref = pb - pa, ref_features[t]
     ls, lr = L_sim[:, None], L_ref[:, None]
     d_l = np.abs(np.linalg.norm(s, axis=-1) / ls - np.linalg.norm(ref[..., :3], axis=-1) / lr).sum(1)
@@ -236,6 +224,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     worlds = parse_worlds(args.worlds)
     threads = parse_threads(args.torch_threads)
+    wp.init()  # the benchmark hands Warp torch tensors itself, before any kernel of the project starts it
     if args.device == "cuda" and not (torch.cuda.is_available() and wp.is_cuda_available()):
         raise BuddyError("--device cuda: no CUDA device is available to torch and Warp here")
     default_threads = torch.get_num_threads()
