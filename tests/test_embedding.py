@@ -178,9 +178,10 @@ def test_trained_selection_leaves_the_uniform_attention_and_picks_consistent_edg
     assert top > 0.5  # uniform: 1/484 = 0.002
     selection = demonstration_selection(predictor, data)  # [T, 2, 3]
     assert np.all(selection[..., 0] == 0) and np.all(selection[..., 1] != selection[..., 2])
-    # consistent over time: the most frequent pick of each learned head covers a good share of the frames
+    # consistent over time: the most frequent partner vertex of each learned head covers a good share
+    # of the frames (the own end is the vertex nearest to it, which moves with the poses)
     for head in (1, 2):
-        assert np.bincount(selection[:, 0, head]).max() > 0.2 * len(selection)
+        assert np.bincount(selection[:, 0, head] % 22).max() > 0.2 * len(selection)
     assert history[-1]["variance"] < history[0]["variance"]
 
 
@@ -318,3 +319,91 @@ def test_bad_input_gives_one_line_and_exit_2(tmp_path, args, message):
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0]
     assert not (REPO / "unused").exists()
+
+
+def _two_people_far_apart(frames: int) -> np.ndarray:
+    """Character 1's joints at x = -5, character 2's at x = +5 (no joint near the partner): [T, 2, 22, 3]."""
+    pos = np.zeros((frames, 2, 22, 3))
+    pos[:, 0, :, 0], pos[:, 1, :, 0] = -5.0, 5.0
+    return pos
+
+
+def test_contact_coverage_counts_frames_with_an_edge_at_the_touching_joints_or_their_neighbours():
+    from buddy_warp.embedding.contact import contact_coverage, reach_coverage
+    from buddy_warp.skeleton import JOINT_INDEX as J
+
+    pos = _two_people_far_apart(4)
+    pos[:3, 0, J["r_wrist"]] = [0.0, 0.0, 1.0]
+    pos[:3, 1, J["r_wrist"]] = [0.05, 0.0, 1.0]  # the right hands touch in frames 0-2
+    edges = np.zeros((4, 2, 2), dtype=np.int32)  # edge 0 the root edge
+    edges[0, 1] = J["r_wrist"], J["r_wrist"]  # the touching pair
+    edges[1, 1] = J["r_elbow"], J["r_wrist"]  # the parent of a touching joint
+    edges[2, 1] = J["l_foot"], J["r_wrist"]  # far from the contact on character 1's side
+    edges[3, 1] = J["r_wrist"], J["r_wrist"]  # no contact in frame 3
+    with_neighbours = contact_coverage(pos, edges)
+    assert (with_neighbours.asked, with_neighbours.covered) == (3, 2)
+    exact = contact_coverage(pos, edges, joints=("l_wrist", "r_wrist"), neighbours=False)
+    assert (exact.asked, exact.covered) == (3, 1) and exact.fraction == pytest.approx(1 / 3)
+    # both right wrists are near the partner in frames 0-2 (6 cases); an edge ends on character 1's
+    # in frame 0 only, on character 2's in frames 0, 1 and 2
+    reach = reach_coverage(pos, edges, radius=0.25)
+    assert (reach.asked, reach.covered) == (6, 4)
+    assert np.isnan(contact_coverage(_two_people_far_apart(2), edges[:2]).fraction)
+
+
+def test_learned_heads_pick_only_the_edge_from_the_nearest_own_vertex_to_each_partner_vertex():
+    from buddy_warp.embedding.selector import nearest_edges
+
+    rng = np.random.default_rng(0)
+    own, partner = rng.normal(size=(5, 22, 3)), rng.normal(size=(5, 22, 3))
+    rel = partner[:, None] - own[:, :, None]  # [5, own i, partner j, 3]
+    graph = torch.as_tensor(np.concatenate([rel, rel], -1).reshape(5, NUM_EDGES, 6), dtype=torch.float32)
+    allowed = nearest_edges(graph).numpy()
+    want = np.zeros((5, NUM_EDGES), dtype=bool)
+    nearest = np.linalg.norm(rel, axis=-1).argmin(1)  # [5, partner j]
+    for n in range(5):
+        want[n, nearest[n] * 22 + np.arange(22)] = True
+    np.testing.assert_array_equal(allowed, want)
+    selector = EdgeSelector(heads=4, hidden=16, key_dim=8).eval()
+    _, selection = selector(torch.randn(5, 69), torch.randn(5, NUM_EDGES, 7), candidates=torch.as_tensor(allowed))
+    picked = selection.index[:, 1:].numpy()
+    assert np.all(allowed[np.arange(5)[:, None], picked])
+
+
+def test_fixed_variant_feeds_the_graph_encoder_the_given_edges(tiny_mvae_path):
+    mvae = load_mvae(tiny_mvae_path)
+    predictor = InteractionPredictor(GraphVariant("wrists", "fixed", 2, (0, 21 * 22 + 21)), mvae.decoder,
+                                     mvae.config.latent, hidden=16, key_dim=8)
+    graph = torch.randn(3, NUM_EDGES, 6)
+    seen = []
+    predictor.graph_encoder.register_forward_hook(lambda module, inputs, output: seen.append(inputs[0]))
+    predictor(torch.randn(3, 69), graph)
+    np.testing.assert_array_equal(seen[0][:, -12:].numpy(), graph[:, [0, 21 * 22 + 21]].reshape(3, 12).numpy())
+
+
+def test_ablation_gives_the_same_numbers_in_worker_processes(clips, tiny_mvae_path):
+    from buddy_warp.embedding.ablation import AblationConfig, run_ablation
+    from buddy_warp.embedding.embed import EmbedConfig
+
+    mvae = load_mvae(tiny_mvae_path)
+    config = EmbedConfig(iterations=3, batch=8, horizon=2, hidden=16, key_dim=8, world_weight=0.0)
+    variants = (GraphVariant("E1", "learned", 1), GraphVariant("E3", "learned", 3))
+    runs = [run_ablation(clips[0], mvae, config, AblationConfig(starts=4, frames=3, seeds=2), variants,
+                         progress=False, workers=w) for w in (1, 2)]
+    assert runs[0]["per_seed"] == runs[1]["per_seed"] and runs[0]["regions"] == runs[1]["regions"]
+
+
+def test_region_heat_map_counts_every_edge_by_the_two_characters_regions_and_pools_both_orders():
+    from buddy_warp.embedding.ablation import edge_region_counts
+    from buddy_warp.embedding.report import region_pairs
+    from buddy_warp.skeleton import JOINT_INDEX as J
+
+    edges = np.array([[[J["pelvis"], J["pelvis"]], [J["spine1"], J["r_wrist"]]],
+                      [[J["r_wrist"], J["spine2"]], [J["l_foot"], J["l_wrist"]]]])
+    counts = edge_region_counts(edges)  # rows and columns: root, upper, lower, arms
+    want = np.zeros((4, 4))
+    want[0, 0] = want[0, 3] = want[3, 0] = want[2, 3] = 1.0
+    np.testing.assert_array_equal(counts, want)
+    pairs = dict(region_pairs(counts))
+    assert pairs["root-arms"] == 0.5 and pairs["root-root"] == 0.25 and pairs["lower-arms"] == 0.25
+    assert region_pairs(counts)[0][0] == "root-arms"

@@ -170,3 +170,30 @@ def test_rebuilding_the_cheapest_shipped_graph_gives_the_same_edges(tmp_path, mo
     rebuilt, source = graph_for_clip(clip, rebuild=True, progress=False)
     assert source.startswith("built")
     np.testing.assert_array_equal(rebuilt.edge_index, load_eig(path).edge_index)
+
+
+def test_shipped_graphs_hold_the_demonstrations_contacts():
+    from buddy_warp.embedding.contact import contact_coverage, reach_coverage
+
+    wrists = ("l_wrist", "r_wrist")
+    for scene in ("circling", "handshake"):
+        clip = scenes.generate(scene, 0)
+        graph = load_eig(_shipped_path(clip)[1])
+        held = contact_coverage(clip.positions, graph.edge_index, joints=wrists, neighbours=False)
+        assert held.asked > 50 and held.fraction >= 0.8, (scene, held)
+    clip = scenes.generate("sparring", 0)
+    reach = reach_coverage(clip.positions, load_eig(_shipped_path(clip)[1]).edge_index, wrists, radius=0.25)
+    assert reach.asked > 100 and reach.fraction >= 0.6, reach
+
+
+def test_report_cli_prints_every_scene_and_draws_the_heat_map(tmp_path, capsys):
+    import json
+
+    from train.embed import main
+
+    main(["report", "--figure", str(tmp_path / "heat.png"), "--json", str(tmp_path / "report.json")])
+    out = capsys.readouterr().out
+    assert all(f"| {scene} |" in out for scene in scenes.SCENE_NAMES) and "| root-root | 0.250 |" in out
+    assert (tmp_path / "heat.png").stat().st_size > 1000
+    reports = json.loads((tmp_path / "report.json").read_text())
+    assert [r["scene"] for r in reports] == list(scenes.SCENE_NAMES)

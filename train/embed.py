@@ -2,7 +2,8 @@
 
     python -m train.embed --scene handshake --edges 4 --out runs/handshake [--rebuild]
     python -m train.embed ship [--rebuild]
-    python -m train.embed evaluate --scene handshake --out runs/ablation [--quick]
+    python -m train.embed evaluate --scene handshake --out runs/ablation [--quick] [--workers N]
+    python -m train.embed report [--figure docs/embedding_heatmap.png]
 
 The first writes ``DIR/eig.npz`` (edge 0 the root edge; per frame character 1's selection as
 (vertex of character 1, vertex of character 2)) and ``DIR/selected_edges.png``; the graph comes
@@ -12,8 +13,12 @@ writes the graphs of the built-in scenes (seed 0) into the package (``buddy_warp
 after ``python -m train.mvae --ship``. ``evaluate`` trains E0, E1, E4, E8, EF and ER with the
 same budget (``--seeds`` models each, default 3), rolls each out for 120 frames from 500 random
 starts, scores the world joint MSE (mean over the seeds), and writes ``DIR/ablation.json``,
-``DIR/ablation.png`` and ``DIR/region_heatmap.png``. The decoder is the library MVAE (shipped, or
+``DIR/ablation.png`` and ``DIR/region_heatmap.png`` (``--workers`` trains the models in that many
+processes, with the same numbers). The decoder is the library MVAE (shipped, or
 trained on the scene library and cached) unless ``--mvae`` names a checkpoint of ``python -m train.mvae``.
+``report`` summarises the built-in scenes' default graphs (those ``graph_for_clip`` gives the
+transfer job): the edges picked and how often, the contact coverage, and the heat map by body region
+(``--figure``); it prints the markdown tables of ``docs/embedding.md``.
 """
 
 from __future__ import annotations
@@ -48,7 +53,8 @@ def _common(p: argparse.ArgumentParser, out_default: str) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m train.embed", description=__doc__.splitlines()[0],
                                 epilog="python -m train.embed ship --help: the shipped graphs; "
-                                "python -m train.embed evaluate --help: the ablation")
+                                "python -m train.embed evaluate --help: the ablation; "
+                                "python -m train.embed report --help: what the shipped graphs hold")
     _common(p, "runs/embed")
     p.add_argument("--edges", type=int, default=None,
                    help="edges of the graph, the root edge included (default: the transfer job's, "
@@ -80,6 +86,16 @@ def build_evaluate_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1,
                    help="processes training the models side by side, one torch thread each (default 1); "
                    "the numbers do not depend on it")
+    return p
+
+
+def build_report_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m train.embed report",
+                                description="The built-in scenes' default graphs: edges picked, contact coverage, "
+                                "and the heat map by body region.")
+    p.add_argument("--figure", type=Path, default=Path("docs/embedding_heatmap.png"),
+                   help="heat map file (default docs/embedding_heatmap.png)")
+    p.add_argument("--json", type=Path, default=None, help="also write the summaries here")
     return p
 
 
@@ -144,6 +160,28 @@ def ship(args: argparse.Namespace) -> None:
         print(f"{path} ({source}, {path.stat().st_size / 1e3:.0f} kB)")
 
 
+def report(args: argparse.Namespace) -> None:
+    import scenes
+
+    from buddy_warp.embedding import graph_for_clip
+    from buddy_warp.embedding.ablation import BODY_REGIONS
+    from buddy_warp.embedding.plots import plot_region_heatmap
+    from buddy_warp.embedding.report import graph_report, report_markdown
+
+    library = _library_clips()
+    reports = [graph_report(graph_for_clip(scenes.generate(scene, 0), training_clips=library)[0])
+               for scene in scenes.SCENE_NAMES]
+    regions = {r["scene"]: r["regions"] for r in reports}
+    regions["all scenes"] = [[sum(r["regions"][a][b] for r in reports) for b in range(len(BODY_REGIONS))]
+                             for a in range(len(BODY_REGIONS))]
+    plot_region_heatmap(regions, list(BODY_REGIONS), args.figure, columns=3,
+                        own="character 1's region", partner="character 2's region")
+    if args.json is not None:
+        write_text_atomic(args.json, json.dumps(reports, indent=1))
+    print(report_markdown(reports), end="")
+    print(f"wrote {args.figure}")
+
+
 def evaluate(args: argparse.Namespace) -> None:
     _check_counts(args, ("iterations", "starts", "frames", "seeds", "workers"))
     start = time.perf_counter()
@@ -179,6 +217,8 @@ def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["evaluate"]:
         evaluate(build_evaluate_parser().parse_args(argv[1:]))
+    elif argv[:1] == ["report"]:
+        report(build_report_parser().parse_args(argv[1:]))
     elif argv[:1] == ["ship"]:
         ship(build_ship_parser().parse_args(argv[1:]))
     else:

@@ -11,9 +11,10 @@ variants. Kept besides: the median over the rollouts (a few diverging rollouts c
 dominate the mean), and the score split into its parts, ``local`` (each character's body pose in its
 own root frame) and ``root`` (where the pelvis is): the world score is mostly root drift.
 
-The variants (``selector.ABLATION_VARIANTS``): E0 feeds the graph encoder the pose alone; E1 the
-root edge; E4 and E8 the root edge plus 3 or 7 learned edges; EF all 484 edges; ER the root edge
-plus 3 edges drawn at random once and fixed for the whole clip (so ER and E4 read as many edges).
+The variants (``selector.ABLATION_VARIANTS``): E0 feeds the graph encoder nothing (a constant
+latent); E1 the root edge; E4 and E8 the root edge plus 3 or 7 learned edges; EF all 484 edges; ER
+the root edge plus 3 edges drawn at random once and fixed for the whole clip (so ER and E4 read as
+many edges). ``run_ablation`` can train the models in worker processes, with the same numbers.
 """
 
 from __future__ import annotations
@@ -42,10 +43,11 @@ from buddy_warp.embedding.reproducible import reproducible_torch
 from buddy_warp.embedding.selector import ABLATION_VARIANTS, GraphVariant, InteractionPredictor
 from buddy_warp.skeleton import JOINT_INDEX, NUM_JOINTS
 
-#: Body regions of the selection heat map, each a list of SMPL joints.
+#: Body regions of the selection heat map, each a list of SMPL joints: the paper's root (core,
+#: spine), upper (chest, neck, head), lower (legs) and arms.
 BODY_REGIONS: dict[str, tuple[str, ...]] = {
-    "root": ("pelvis",),
-    "upper": ("spine1", "spine2", "spine3", "neck", "head", "l_collar", "r_collar"),
+    "root": ("pelvis", "spine1", "spine2"),
+    "upper": ("spine3", "neck", "head", "l_collar", "r_collar"),
     "lower": ("l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle", "l_foot", "r_foot"),
     "arms": ("l_shoulder", "r_shoulder", "l_elbow", "r_elbow", "l_wrist", "r_wrist"),
 }
@@ -117,6 +119,16 @@ def region_counts(selection: np.ndarray) -> np.ndarray:
     return counts
 
 
+def edge_region_counts(edge_index: np.ndarray) -> np.ndarray:
+    """How many times a graph holds an edge between two body regions, every edge counted (the root
+    edge too): edge_index [T, k, 2] (vertex of character 1, vertex of character 2) -> [4, 4] counts
+    (rows: character 1's region, columns: character 2's)."""
+    ei = np.asarray(edge_index).reshape(-1, 2)
+    counts = np.zeros((len(BODY_REGIONS), len(BODY_REGIONS)))
+    np.add.at(counts, (_REGION_OF_JOINT[ei[:, 0]], _REGION_OF_JOINT[ei[:, 1]]), 1.0)
+    return counts
+
+
 def region_frequency(selection: np.ndarray) -> np.ndarray:
     """``region_counts`` as frequencies summing to 1 (all zeros without learned heads)."""
     counts = region_counts(selection)
@@ -170,6 +182,10 @@ def run_ablation(
         raise BuddyError(f"the ablation needs at least one training seed, got {config.seeds}")
     if workers < 1:
         raise BuddyError(f"--workers must be at least 1, got {workers}")
+    reserved = {"per_seed", "std", "curves", "median", "local", "root", "train_s", "rollout_s", "regions",
+                "region_names", "starts", "seeds"}
+    if reserved & {v.name for v in variants}:
+        raise BuddyError(f"variant names {sorted(reserved & {v.name for v in variants})} are keys of the result")
     starts = np.random.default_rng(config.seed).integers(0, data.num_frames - config.frames - 1, size=config.starts)
     seeds = [embed_config.seed + i for i in range(config.seeds)]
     jobs = [(clip, variant, mvae, replace(embed_config, seed=seed), starts, config, device, progress)

@@ -12,9 +12,15 @@ the predicted world joint positions (m^2; the root state carries its gradient al
 root drift is trained against: the rollout score is dominated by it, while the root deltas are 3 of
 the 69 pose numbers), plus ``consistency`` (lambda) times the graph consistency
 (``graph_consistency``: the expected variance over the batch's frames of each head's one-hot pick,
-1 - sum_e pbar_e^2). lambda is small because the reconstruction term is a mean over the 69 pose
-numbers, not the paper's sum: too large a lambda keeps every head on one edge for the whole clip,
-none lets the picks change from frame to frame.
+1 - sum_e pbar_e^2), minus ``contact`` times the contact prior (``contact_prior``: the expected
+closeness exp(-length / ``contact_scale``) of the learned heads' picks). The prediction loss alone
+does not pick the contact: two joined hands move together, so the partner's hand is where one's
+own hand already says it is, and the edge between them adds nothing to a one-step prediction that
+the other edges do not; the contact prior breaks that tie toward the edges in contact, which are
+the interaction the imitation reward must keep, and is near 0 for every edge longer than a hand,
+so the prediction loss alone ranks those. lambda is small because the reconstruction term is a
+mean over the 69 pose numbers, not the paper's sum: too large a lambda keeps every head on one
+edge for the whole clip, none lets the picks change from frame to frame.
 
 The selection's schedule (``set_selection_schedule``): the Gumbel-softmax temperature falls
 exponentially from ``tau`` to ``tau_end``; before ``hard_from`` of the iterations the heads feed
@@ -72,6 +78,8 @@ class EmbedConfig:
     hard_from: float = 0.5
     normalise_graph: bool = True
     consistency: float = 0.001
+    contact: float = 0.02
+    contact_scale: float = 0.1
     world_weight: float = 100.0
     teacher_fraction: float = 0.2
     ramp_fraction: float = 0.3
@@ -142,6 +150,15 @@ def graph_consistency(selection: Selection, batch: int) -> torch.Tensor:
     return (1.0 - (soft.mean(0) ** 2).sum(-1)).mean()
 
 
+def contact_prior(selection: Selection, scale: float) -> torch.Tensor:
+    """The expected closeness exp(-length / scale) of the learned heads' picks under their
+    (Gumbel-)softmax, averaged over heads and samples: near 1 for an edge between touching joints,
+    near 0 for any edge a hand's length or more long, so it tells apart edges in contact and
+    leaves the others to the prediction loss."""
+    closeness = torch.exp(-selection.edge_length / scale)  # [N, 484]
+    return (selection.soft[:, 1:] * closeness[:, None]).sum(-1).mean()
+
+
 def set_selection_schedule(selector, it: int, config: EmbedConfig) -> None:
     """The selection's schedule at iteration ``it``: temperature annealed exponentially from ``tau``
     to ``tau_end``, relaxed (soft Gumbel-softmax) forward before ``hard_from`` of the iterations and
@@ -196,6 +213,7 @@ def _train_embedding(
         recon = pose.new_zeros(())
         world = pose.new_zeros(())
         variance = pose.new_zeros(())
+        closeness = pose.new_zeros(())
         for s in range(config.horizon):
             frame = starts + s + 1
             target = data.poses[frame]
@@ -207,20 +225,23 @@ def _train_embedding(
             world = world + ((pred_positions - data.positions[frame]) ** 2).mean()
             if selection is not None and selection.hard.shape[1] > 1:
                 variance = variance + graph_consistency(selection, config.batch)
+                closeness = closeness + contact_prior(selection, config.contact_scale)
             # scheduled sampling per sample: go on from the prediction, or from the demonstration's state
             use_pred = torch.rand(config.batch, 1, generator=sampler, device=device) < p_sample
             pose = torch.where(use_pred[..., None], pred, target)
             root_xy = torch.where(use_pred[..., None], pred_root, data.root_xy[frame])
             yaw = torch.where(use_pred, pred_yaw, data.yaw[frame])
             positions = torch.where(use_pred[..., None, None], pred_positions.detach(), data.positions[frame])
-        loss = (recon + config.world_weight * world + config.consistency * variance) / config.horizon
+        loss = (recon + config.world_weight * world + config.consistency * variance
+                - config.contact * closeness) / config.horizon
         optimiser.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 10.0)
         optimiser.step()
         history.append({"iteration": it + 1, "recon": recon.item() / config.horizon,
                         "world": world.item() / config.horizon,
-                        "variance": variance.item() / config.horizon})
+                        "variance": variance.item() / config.horizon,
+                        "closeness": closeness.item() / config.horizon})
         bar.set_postfix(recon=f"{history[-1]['recon']:.4f}")
     return predictor.eval(), history
 

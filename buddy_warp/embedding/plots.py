@@ -57,21 +57,28 @@ def plot_ablation(result: dict, names: list[str], path: str | os.PathLike) -> No
     _save(fig, path)
 
 
-def plot_region_heatmap(regions: dict[str, list], region_names: list[str], path: str | os.PathLike) -> None:
-    """Heat maps of edge selection frequency by body region, one per variant with learned heads."""
+def plot_region_heatmap(
+    regions: dict[str, list], region_names: list[str], path: str | os.PathLike, columns: int = 6,
+    own: str = "own region", partner: str = "partner's region",
+) -> None:
+    """Heat maps of edge selection frequency by body region, one per entry of ``regions`` (a variant
+    with learned heads, or a scene), ``columns`` to a row; counts are normalised to frequencies."""
     names = list(regions)
-    fig, axes = plt.subplots(
-        1, max(len(names), 1), figsize=(4.8 * max(len(names), 1), 3.8), squeeze=False, layout="constrained"
-    )
-    for ax, name in zip(axes[0], names):
-        freq = np.asarray(regions[name])
+    cols = max(min(len(names), columns), 1)
+    rows = max(-(-len(names) // cols), 1)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.8 * cols, 3.8 * rows), squeeze=False, layout="constrained")
+    for ax in axes.flat[len(names):]:
+        ax.axis("off")
+    for ax, name in zip(axes.flat, names):
+        freq = np.asarray(regions[name], dtype=float)
+        freq = freq / freq.sum() if freq.sum() > 0 else freq
         im = ax.imshow(freq, cmap="viridis", vmin=0.0)
         ax.set_xticks(range(len(region_names)), region_names)
         ax.set_yticks(range(len(region_names)), region_names)
-        ax.set_xlabel("partner's region")
-        ax.set_ylabel("own region")
+        ax.set_xlabel(partner)
+        ax.set_ylabel(own)
         for (r, c), v in np.ndenumerate(freq):
             ax.text(c, r, f"{v:.2f}", ha="center", va="center", color="w" if v < freq.max() / 2 else "k", fontsize=8)
-        ax.set_title(f"{name}: selection frequency")
+        ax.set_title(f"{name}: edge frequency")
         fig.colorbar(im, ax=ax, fraction=0.046)
     _save(fig, path)

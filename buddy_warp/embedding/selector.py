@@ -9,8 +9,13 @@ keys and values both see them). The scores carry a learned scale and a learned p
 (``EdgeSelector``). Each attention head picks exactly one edge, distinct from the edges of the heads
 before it, with a hard Gumbel-softmax (one-hot forward, soft gradients backward: straight-through;
 early in training a relaxed soft sample, see ``embed.set_selection_schedule``); head 0 is fixed to
-the root edge, pelvis to pelvis. The picked features go through a graph encoder to a latent z, and
-the pretrained MVAE decoder turns (pose_t, z) into pose_t+1, clamped to the clip's pose range.
+the root edge, pelvis to pelvis. A learned head picks among 22 candidates per frame, one per
+partner vertex j: the edge to j from the character's own vertex nearest to it (``nearest_edges``).
+The picked features alone go through a graph encoder to a latent z (as the paper has it: the
+graph encoder reads the embedded graph, the decoder the pose), and the pretrained MVAE decoder
+turns (pose_t, z) into pose_t+1, clamped to the clip's pose range. The encoder not seeing the pose
+makes z carry only what the edges say: without edges (E0) z is a constant and the decoder plays
+the average transition.
 
 Frame of the edge features: the graph is expressed for character k. Both characters' joints are
 moved into k's heading frame (origin at k's pelvis ground point, +X along k's heading, Z up), and
@@ -98,6 +103,10 @@ class GraphVariant:
     edges: int
     fixed: tuple[int, ...] = ()
 
+    def __post_init__(self) -> None:
+        if self.mode == "fixed" and len(self.fixed) != self.edges:
+            raise ValueError(f"variant {self.name}: {len(self.fixed)} fixed edges, {self.edges} expected")
+
     @property
     def feature_count(self) -> int:
         return {"none": 0, "full": NUM_EDGES}.get(self.mode, self.edges)
@@ -117,11 +126,13 @@ ABLATION_VARIANTS: tuple[GraphVariant, ...] = (
 class Selection:
     """What the attention picked. index [N, heads] edge numbers; soft [N, heads, 484] the (Gumbel-)softmax
     of each head; hard [N, heads, 484] the one-hot picks with straight-through gradients (what the
-    heads feed on, except in the relaxed phase of training, where they feed on the soft sample)."""
+    heads feed on, except in the relaxed phase of training, where they feed on the soft sample);
+    edge_length [N, 484] the length (m) of every edge (set by ``InteractionPredictor``)."""
 
     index: torch.Tensor
     soft: torch.Tensor
     hard: torch.Tensor
+    edge_length: torch.Tensor | None = None
 
 
 class EdgeSelector(nn.Module):
@@ -213,7 +224,7 @@ class EdgeSelector(nn.Module):
 class InteractionPredictor(nn.Module):
     """pose_t and the character-frame full graph -> pose_t+1 of one character (shared by both).
 
-    The graph encoder maps (pose_t, selected edge features) to the decoder's latent; the
+    The graph encoder maps the selected edge features to the decoder's latent; the
     pretrained decoder is frozen. The predicted (normalised) pose is clamped to the range of the
     clip's poses widened by ``pose_margin`` times that range on either side (``fit_pose_range``;
     unbounded until fitted): a rollout whose inputs leave everything the model was trained on
@@ -244,7 +255,7 @@ class InteractionPredictor(nn.Module):
         self.register_buffer("length_std", torch.ones(()))
         self.register_buffer("pose_low", torch.full((POSE_DIM,), -math.inf))
         self.register_buffer("pose_high", torch.full((POSE_DIM,), math.inf))
-        self.graph_encoder = mlp([POSE_DIM + variant.feature_count * EDGE_DIM, hidden, hidden, latent])
+        self.graph_encoder = mlp([variant.feature_count * EDGE_DIM, hidden, hidden, latent])
         self.decoder = decoder
         for p in self.decoder.parameters():
             p.requires_grad_(False)
@@ -287,7 +298,8 @@ class InteractionPredictor(nn.Module):
             length = (raw[..., :3].norm(dim=-1, keepdim=True) - self.length_mean) / self.length_std
             attention, selection = self.selector(pose, torch.cat([graph, length], -1), generator,
                                                  nearest_edges(raw))
+            selection.edge_length = raw[..., :3].norm(dim=-1)
             features = torch.einsum("nhe,nef->nhf", attention, graph).reshape(pose.shape[0], -1)
-        z = self.graph_encoder(torch.cat([pose, features], -1))
+        z = self.graph_encoder(features)
         pred = self.decoder(pose, z)
         return pred.clamp(self.pose_low, self.pose_high), selection
