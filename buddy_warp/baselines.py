@@ -70,20 +70,23 @@ def ik_controller(env: InteractionEnv, trajectories: Sequence) -> Controller:
     frames, e.g. ``ik_trajectories``): each world's step targets the trajectory's pose at the
     reference frame the step ends at (the frame its reward reads), through ``env.step_targets``.
 
-    A velocity-driven dof (a wheel) follows the trajectory's motion, not its angle: its target is
-    its current angle plus the trajectory's change over the step. A world that starts at a random
-    frame in the neutral pose starts with its wheels at the neutral angle, not at the angle the
-    trajectory has accumulated by then, and chasing that angle would drive the body away."""
+    A velocity-driven dof (a wheel) tracks the trajectory's angle relative to where the episode
+    started: a world that starts at a random frame in the neutral pose has its wheels at the
+    neutral angle, not at the angle the trajectory has accumulated by then, and chasing that angle
+    would drive the body away. The offset is taken at each episode's first step."""
     traj = _trajectory_tensors(env, trajectories)
     wheels = [env.position_driven(a) == 0 for a in range(2)]  # [A] bool over each agent's actuated coords
+    offsets = [torch.zeros(env.num_worlds, int(w.shape[0]), device=env.device) for w in wheels]
 
     def targets(obs: Obs) -> list[torch.Tensor]:
         now, frame = env.frame.long(), env.frame_after(env.steps + 1).long()
+        started = (env.steps == 0)[:, None]
         out = []
         for a in range(2):
+            joints = env.agent_joint_q(a)[:, ROOT_COORDS:]
+            offsets[a] = torch.where(started, joints - traj[a][now, ROOT_COORDS:], offsets[a])
             target = traj[a][frame].clone()
-            follow = env.agent_joint_q(a)[:, ROOT_COORDS:] + traj[a][frame, ROOT_COORDS:] - traj[a][now, ROOT_COORDS:]
-            target[:, ROOT_COORDS:] = torch.where(wheels[a], follow, target[:, ROOT_COORDS:])
+            target[:, ROOT_COORDS:] = torch.where(wheels[a], target[:, ROOT_COORDS:] + offsets[a], target[:, ROOT_COORDS:])
             out.append(target)
         return out
 

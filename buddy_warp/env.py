@@ -620,7 +620,7 @@ class InteractionEnv:
 
     def _observe(self) -> Obs:
         body_q, body_qd, q, qd = self._views["state_0"]
-        W, k = self.num_worlds, self.eig.num_edges
+        W = self.num_worlds
         embedded_graph_features_from_body_q(
             self.state_0.body_q,
             self.vertex_body,

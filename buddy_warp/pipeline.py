@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -29,7 +30,7 @@ from buddy_warp.eig import EmbeddedGraph, load_eig
 from buddy_warp.embodiments import EMBODIMENT_NAMES
 from buddy_warp.env import EnvConfig, InteractionEnv
 from buddy_warp.errors import BuddyError
-from buddy_warp.mujoco_c import default_threads, resolve_physics
+from buddy_warp.mujoco_c import default_threads
 from buddy_warp.rl import HierarchicalActorCritic, PolicyConfig
 from buddy_warp.rl.imitation import proprioceptive_dims
 from buddy_warp.rl.runner import CHECKPOINT_NAME
@@ -290,6 +291,33 @@ def run_info(
         "ppo_config": asdict(ppo_config),
         "metrics": "metrics.csv and TensorBoard scalars in tensorboard/",
     }
+
+
+def run_or_scene(
+    run: str | None,
+    scene: str | None,
+    agents: str | None,
+    scene_names: tuple[str, ...],
+    default_agents: Callable[[str], tuple[str, str]],
+    default_scene: str,
+) -> tuple[RunFolder | None, dict[str, Any] | None, str, tuple[str, str]]:
+    """What a command that plays either a run (``--run``) or a scene's baseline is asked for:
+    (the run's folder and description, or None; the scene; the pair). A run fixes its scene and
+    pair, and ``--scene``/``--agents`` must agree with them; a scene takes its default pair."""
+    folder = RunFolder(Path(run)) if run is not None else None
+    info = None
+    if folder is not None:
+        folder.check()
+        info = folder.info()
+    name = scene or (info["scene"] if info else default_scene)
+    if name not in scene_names:
+        raise BuddyError(f"--scene: unknown scene {name!r}; known: {', '.join(scene_names)}")
+    if folder is None:
+        return None, None, name, parse_agents(agents, default_agents(name))
+    pair = folder.agents()
+    if name != info["scene"] or (agents is not None and parse_agents(agents, pair) != pair):
+        raise BuddyError(f"--run {folder.path}: trained {info['scene']} with {','.join(pair)}, not what --scene/--agents ask")
+    return folder, info, name, pair
 
 
 def given_eig(path: Path, scene: str) -> EmbeddedGraph:

@@ -400,8 +400,6 @@ def test_stretch_turns_in_place_at_the_commanded_rate():
     import newton
     import warp as wp
 
-    from buddy_warp.quat import yaw_of
-
     e = get_embodiment("stretch")
     scene = newton.ModelBuilder()
     scene.add_ground_plane()

@@ -26,7 +26,7 @@ from buddy_warp.embedding import graph_for_clip
 from buddy_warp.errors import BuddyError, report_errors
 from buddy_warp.export.runs import RRD_SUFFIXES, RUN_VIDEO, USD_SUFFIXES, check_output, export_checked_run, export_scene
 from buddy_warp.export.video import DEFAULT_VIDEO_SIZE, VIDEO_SUFFIXES, check_video_size
-from buddy_warp.pipeline import RunFolder, check_device, given_eig, parse_agents
+from buddy_warp.pipeline import check_device, given_eig, run_or_scene
 
 DEFAULT_SCENE = "circling"
 EXPORT_DIR = Path("exports")
@@ -66,22 +66,11 @@ def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     configure_output(args.verbose)
     check_device(args.device)
-    folder = RunFolder(Path(args.run)) if args.run is not None else None
-    info = None
-    if folder is not None:
-        folder.check()
-        info = folder.info()
-    scene = args.scene or (info["scene"] if info else DEFAULT_SCENE)
-    if scene not in scenes.SCENE_NAMES:
-        raise BuddyError(f"--scene: unknown scene {scene!r}; known: {', '.join(scenes.SCENE_NAMES)}")
-    if info is not None:
-        agents = folder.agents()
-        if scene != info["scene"] or (args.agents is not None and parse_agents(args.agents, agents) != agents):
-            raise BuddyError(f"--run {folder.path}: trained {info['scene']} with {','.join(agents)}, not what --scene/--agents ask")
-        if args.eig is not None or args.kinematic:
-            raise BuddyError("--eig/--kinematic: a run is exported with its policy on its own graph; drop them or --run")
-    else:
-        agents = parse_agents(args.agents, scenes.default_agents(scene))
+    folder, info, scene, agents = run_or_scene(
+        args.run, args.scene, args.agents, scenes.SCENE_NAMES, scenes.default_agents, DEFAULT_SCENE
+    )
+    if folder is not None and (args.eig is not None or args.kinematic):
+        raise BuddyError("--eig/--kinematic: a run is exported with its policy on its own graph; drop them or --run")
     if args.seed < 0:
         raise BuddyError(f"--seed {args.seed}: must be non-negative")
     video_size = parse_size(args.video_size)

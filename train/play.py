@@ -31,7 +31,7 @@ from buddy_warp.live import (
     policy_live,
     start_viewer,
 )
-from buddy_warp.pipeline import RunFolder, check_device, given_eig, parse_agents
+from buddy_warp.pipeline import check_device, given_eig, run_or_scene
 
 DEFAULT_SCENE = "circling"
 
@@ -62,22 +62,11 @@ def main(argv: list[str] | None = None) -> None:
     check_port_free(args.host, args.port)
     if args.seed < 0:
         raise BuddyError(f"--seed {args.seed}: must be non-negative")
-    folder = RunFolder(Path(args.run)) if args.run is not None else None
-    info = None
-    if folder is not None:
-        folder.check()
-        info = folder.info()
-    scene = args.scene or (info["scene"] if info else DEFAULT_SCENE)
-    if scene not in scenes.SCENE_NAMES:
-        raise BuddyError(f"--scene: unknown scene {scene!r}; known: {', '.join(scenes.SCENE_NAMES)}")
-    if info is not None:
-        agents = folder.agents()
-        if scene != info["scene"] or (args.agents is not None and parse_agents(args.agents, agents) != agents):
-            raise BuddyError(f"--run {folder.path}: trained {info['scene']} with {','.join(agents)}, not what --scene/--agents ask")
-        if args.eig is not None:
-            raise BuddyError("--eig: a run is played on its own graph; drop --eig or --run")
-    else:
-        agents = parse_agents(args.agents, scenes.default_agents(scene))
+    folder, _, scene, agents = run_or_scene(
+        args.run, args.scene, args.agents, scenes.SCENE_NAMES, scenes.default_agents, DEFAULT_SCENE
+    )
+    if folder is not None and args.eig is not None:
+        raise BuddyError("--eig: a run is played on its own graph; drop --eig or --run")
 
     torch.set_num_threads(1)
     if folder is not None:
