@@ -28,7 +28,7 @@ from buddy_warp.baselines import Controller, ik_controller, ik_trajectories, pol
 from buddy_warp.env import InteractionEnv
 from buddy_warp.errors import BuddyError
 from buddy_warp.export.playback import record_env, vertex_positions, vertex_table
-from buddy_warp.pipeline import EPISODE_MARGIN_S, EVALUATION_NAME, RunFolder
+from buddy_warp.pipeline import EVALUATION_NAME, RunFolder
 from buddy_warp.quat import yaw_of
 from buddy_warp.rl import evaluate_episodes
 from buddy_warp.rl.runner import METRICS_NAME
@@ -142,8 +142,7 @@ def whole_clip_motions(
     with an episode longer than the clip, reset without noise; the IK baseline starts in its
     trajectories' first pose): name -> the agents' ``PairMotion`` at the clip's frames, and name ->
     mean r_ic over the frames it was simulated."""
-    seconds = folder.eig().clip.duration + EPISODE_MARGIN_S
-    _, env, policy, _ = folder.rebuild(1, device, EVALUATION_SEED, episode_seconds=seconds, **overrides)
+    _, env, policy, _ = folder.rebuild(1, device, EVALUATION_SEED, whole_clip=True, **overrides)
     bodies = AgentBodies(env)
     policy_act, _ = policy_controller(env, policy)
     zero_act, zero_step = zero_controller(env)

@@ -33,7 +33,7 @@ from buddy_warp.env import EnvConfig, InteractionEnv
 from buddy_warp.errors import BuddyError
 from buddy_warp.export.colors import PERSON_COLORS, edge_colors
 from buddy_warp.export.playback import vertex_positions, vertex_table
-from buddy_warp.pipeline import EPISODE_MARGIN_S, RunFolder, make_env
+from buddy_warp.pipeline import RunFolder, make_env, whole_clip_config
 from buddy_warp.skeleton import BONES
 
 DEFAULT_HOST = "127.0.0.1"
@@ -53,8 +53,7 @@ PAUSED_POLL_S = 0.05
 def policy_live(folder: RunFolder, device: str = "cpu") -> tuple[InteractionEnv, Controller, None]:
     """(env of one world, the run's policy as a controller, no start pose): the run rebuilt from its
     folder, episodes as long as its clip."""
-    graph = folder.eig()
-    _, env, policy, _ = folder.rebuild(1, device, 0, episode_seconds=graph.clip.duration + EPISODE_MARGIN_S)
+    _, env, policy, _ = folder.rebuild(1, device, 0, whole_clip=True)
     return env, policy_controller(env, policy), None
 
 
@@ -63,7 +62,7 @@ def ik_live(
 ) -> tuple[InteractionEnv, Controller, tuple[torch.Tensor, torch.Tensor]]:
     """(env of one world, the IK-retargeting baseline PD-tracked by it, the agents' starting joint
     coordinates [coords_a] each): the baseline of ``agents`` on ``graph``."""
-    env = make_env(agents, graph, 1, device, 0, EnvConfig(episode_seconds=graph.clip.duration + EPISODE_MARGIN_S))
+    env = make_env(agents, graph, 1, device, 0, whole_clip_config(EnvConfig(), graph))
     trajectories = ik_trajectories(graph.clip, env.embodiments)
     start = (torch.as_tensor(trajectories[0][0], device=device), torch.as_tensor(trajectories[1][0], device=device))
     return env, ik_controller(env, trajectories), start

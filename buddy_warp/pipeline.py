@@ -44,6 +44,13 @@ PRETRAINED_NAME = "low_level.pt"
 EPISODE_MARGIN_S = 1.0
 
 
+def whole_clip_config(config: EnvConfig, eig: EmbeddedGraph) -> EnvConfig:
+    """``config`` with episodes long enough to play ``eig``'s whole clip from its first frame."""
+    from dataclasses import replace
+
+    return replace(config, episode_seconds=eig.clip.duration + EPISODE_MARGIN_S)
+
+
 def parse_agents(text: str | None, default: tuple[str, str]) -> tuple[str, str]:
     """``"A,B"`` -> two known embodiment names; ``None`` -> ``default`` (e.g. a scene's pair)."""
     if text is None:
@@ -216,16 +223,17 @@ class RunFolder:
                 raise BuddyError(f"{self.info_path}: unknown embodiment {name!r}; known: {', '.join(EMBODIMENT_NAMES)}")
         return info
 
-    def agents(self) -> tuple[str, str]:
-        a, b = self.info()["agents"]
+    def agents(self, info: dict[str, Any] | None = None) -> tuple[str, str]:
+        """The run's pair (from ``info``, ``run.json`` already read, where given)."""
+        a, b = (info or self.info())["agents"]
         return str(a), str(b)
 
-    def env_config(self) -> EnvConfig:
+    def env_config(self, info: dict[str, Any] | None = None) -> EnvConfig:
         """The env's options the run was trained with (the defaults for a run that predates them)."""
-        return EnvConfig.from_dict(self.info().get("env_config", {}), source=str(self.info_path))
+        return EnvConfig.from_dict((info or self.info()).get("env_config", {}), source=str(self.info_path))
 
-    def policy_config(self) -> PolicyConfig:
-        fields = self.info().get("policy_config", {})
+    def policy_config(self, info: dict[str, Any] | None = None) -> PolicyConfig:
+        fields = (info or self.info()).get("policy_config", {})
         try:
             return PolicyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()})
         except TypeError as exc:
@@ -246,22 +254,25 @@ class RunFolder:
         return state
 
     def rebuild(
-        self, worlds: int, device: str = "cpu", seed: int = 0, **env_overrides: Any
+        self, worlds: int, device: str = "cpu", seed: int = 0, whole_clip: bool = False, **env_overrides: Any
     ) -> tuple[dict[str, Any], InteractionEnv, HierarchicalActorCritic, dict[str, Any]]:
         """(run info, env, policy with the checkpoint's parameters in eval mode, checkpoint state):
-        the run's env rebuilt from its own ``env_config`` (``env_overrides`` replace fields, e.g. a
-        longer ``episode_seconds`` for a whole-clip playback, or another ``physics``). A run trained
-        on the CPU's mujoco_c is rebuilt on mujoco_warp on a GPU: the same MuJoCo model and step."""
+        the run's env rebuilt from its own ``env_config`` (``whole_clip``: episodes that play the
+        whole clip; ``env_overrides`` replace fields, e.g. another ``physics``). A run trained on the
+        CPU's mujoco_c is rebuilt on mujoco_warp on a GPU: the same MuJoCo model and step."""
         from dataclasses import replace
 
         self.check()
         info = self.info()
-        agents = self.agents()
-        config = replace(self.env_config(), **env_overrides)
+        agents = self.agents(info)
+        eig = self.eig()
+        config = replace(self.env_config(info), **env_overrides)
+        if whole_clip:
+            config = whole_clip_config(config, eig)
         if config.physics == "mujoco_c" and device.startswith("cuda"):
             config = replace(config, physics="mujoco_warp")
-        env = make_env(agents, self.eig(), worlds, device, seed, config)
-        policy = make_policy(env, agents, self.policy_config()).to(device)
+        env = make_env(agents, eig, worlds, device, seed, config)
+        policy = make_policy(env, agents, self.policy_config(info)).to(device)
         state = self.load_checkpoint(device)
         try:
             policy.load_state_dict(state["policy"])
@@ -314,7 +325,7 @@ def run_or_scene(
         raise BuddyError(f"--scene: unknown scene {name!r}; known: {', '.join(scene_names)}")
     if folder is None:
         return None, None, name, parse_agents(agents, default_agents(name))
-    pair = folder.agents()
+    pair = folder.agents(info)
     if name != info["scene"] or (agents is not None and parse_agents(agents, pair) != pair):
         raise BuddyError(f"--run {folder.path}: trained {info['scene']} with {','.join(pair)}, not what --scene/--agents ask")
     return folder, info, name, pair

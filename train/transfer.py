@@ -135,7 +135,7 @@ def main(argv: list[str] | None = None) -> None:
 
     eig, eig_origin = scene_graph(args)
     if previous is not None:
-        env_config, policy_config = folder.env_config(), folder.policy_config()
+        env_config, policy_config = folder.env_config(previous), folder.policy_config(previous)
     else:
         env_config, policy_config = replace(EnvConfig(), physics=physics), PolicyConfig()
     env = pipeline.make_env(agents, eig, args.worlds, device, seed, env_config)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import tempfile
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +26,7 @@ from buddy_warp.export.playback import Playback, play_kinematic, playback_of_wor
 from buddy_warp.export.recording import write_rrd
 from buddy_warp.export.usd import write_usd
 from buddy_warp.export.video import DEFAULT_VIDEO_SIZE, VIDEO_SUFFIXES, write_video
-from buddy_warp.pipeline import EPISODE_MARGIN_S, RunFolder, make_env
+from buddy_warp.pipeline import RunFolder, make_env, whole_clip_config
 from buddy_warp.world import build_pair_world
 
 USD_SUFFIXES = (".usda", ".usdc", ".usd")
@@ -52,10 +51,6 @@ def check_output(path: Path, flag: str, suffixes: tuple[str, ...]) -> Path:
     return path
 
 
-def _whole_clip(config: EnvConfig, graph: EmbeddedGraph) -> EnvConfig:
-    return replace(config, episode_seconds=graph.clip.duration + EPISODE_MARGIN_S)
-
-
 def _playback_from_env(env, advance, reset_joint_q, source: str, progress: bool) -> Playback:
     body_q, terms, fell = record_env(env, advance, reset_joint_q, progress)
     notes = [] if fell is None else [f"world ended early (fall) at frame {fell}; its last pose is held"]
@@ -64,8 +59,7 @@ def _playback_from_env(env, advance, reset_joint_q, source: str, progress: bool)
 
 def policy_playback(folder: RunFolder, device: str = "cpu", progress: bool = True) -> Playback:
     """The trained policy of a run (mean actions) played over the whole clip in one world."""
-    graph = folder.eig()
-    _, env, policy, state = folder.rebuild(1, device, 0, episode_seconds=graph.clip.duration + EPISODE_MARGIN_S)
+    _, env, policy, state = folder.rebuild(1, device, 0, whole_clip=True)
 
     act, step = policy_controller(env, policy)
     source = f"policy {folder.path} (iteration {int(state.get('iteration', -1))})"
@@ -74,7 +68,7 @@ def policy_playback(folder: RunFolder, device: str = "cpu", progress: bool = Tru
 
 def ik_playback(graph: EmbeddedGraph, agents: tuple[str, str], device: str = "cpu", progress: bool = True) -> Playback:
     """The IK-retargeting baseline tracked by the PD controllers, over the whole clip in one world."""
-    env = make_env(agents, graph, 1, device, 0, _whole_clip(EnvConfig(), graph))
+    env = make_env(agents, graph, 1, device, 0, whole_clip_config(EnvConfig(), graph))
     trajectories = ik_trajectories(graph.clip, env.embodiments)
     targets, step = ik_controller(env, trajectories)
     start = tuple(torch.as_tensor(t[0], device=device) for t in trajectories)
