@@ -4,8 +4,11 @@
 
 Each pair runs ``InteractionEnv.step`` with zero actions on the circling scene, imitating a fixed
 four-edge graph (the root edge, both wrists, the head): 5 warm-up steps, then ``--steps`` timed
-policy steps (each ``decimation`` sim steps). A size that fails (out of memory, say) is reported as
-an error row and the others still run. ``bench.sim`` times the bare physics batch.
+policy steps (each ``decimation`` sim steps). Each row also times the physics alone (the
+``decimation`` solver steps of a policy step; on CUDA captured as Newton's examples capture them)
+and gives the step's fraction of that physics-only rate; on CUDA also the step launched kernel by
+kernel (``uncaptured``; the default replays it as a CUDA graph). A size that fails (out of memory, say)
+is reported as an error row and the others still run. ``bench.sim`` times the bare physics batch.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import json
 import sys
 
 import numpy as np
+import torch
 
 from bench.sim import DEFAULT_PAIR, time_env_steps
 from buddy_warp.atomic import write_text_atomic
@@ -34,17 +38,56 @@ def four_edge_graph():
     return EmbeddedGraph.from_edges(clip, np.broadcast_to(edges, (clip.num_frames, 4, 2)).copy())
 
 
+def physics_only_seconds(env, warmup: int, steps: int) -> float:
+    """Seconds of ``steps`` policy steps' worth of solver steps alone (captured on CUDA)."""
+    import time
+
+    import warp as wp
+
+    def simulate() -> None:
+        for _ in range(2 * ((env.decimation + 1) // 2)):  # even: the captured graph ends in its buffers
+            env.solver.step(env.state_0, env.state_1, env.control, None, env.sim_dt)
+            env.state_0, env.state_1 = env.state_1, env.state_0
+
+    sim_steps = 2 * ((env.decimation + 1) // 2)
+    graph = None
+    if str(env.device).startswith("cuda"):
+        simulate()
+        with wp.ScopedCapture(device=env.device) as capture:
+            simulate()
+        graph = capture.graph
+    run = (lambda: wp.capture_launch(graph)) if graph is not None else simulate
+    for _ in range(warmup):
+        run()
+    wp.synchronize()
+    start = time.perf_counter()
+    for _ in range(steps):
+        run()
+    wp.synchronize()
+    return (time.perf_counter() - start) * env.decimation / sim_steps
+
+
 def env_rate(agents: tuple[str, str], eig, worlds: int, steps: int, device: str) -> dict:
     from buddy_warp.env import InteractionEnv
 
     env = InteractionEnv(agents=agents, eig=eig, num_worlds=worlds, device=device)
     env.reset()
     elapsed = time_env_steps(env, 5, steps)
-    return {
+    row = {
         "policy_steps_per_s": worlds * steps / elapsed,
         "world_sim_steps_per_s": worlds * steps * env.decimation / elapsed,
         "physics": env.physics,
+        "captured": env.captured,
     }
+    plain = env
+    if env.captured:
+        plain = InteractionEnv(agents=agents, eig=eig, num_worlds=worlds, device=device, capture=False)
+        plain.reset()
+        row["uncaptured_policy_steps_per_s"] = worlds * steps / time_env_steps(plain, 5, steps)
+    physics = worlds * steps / physics_only_seconds(plain, 5, steps)
+    row["physics_only_policy_steps_per_s"] = physics
+    row["fraction_of_physics_only"] = row["policy_steps_per_s"] / physics
+    return row
 
 
 @report_errors
@@ -61,19 +104,24 @@ def main(argv: list[str] | None = None) -> int:
         raise BuddyError("--worlds and --steps must be positive")
     eig = four_edge_graph()
     rows = []
-    print(f"{'agents':<22} {'N':>6} {'policy steps/s':>15} {'sim world-steps/s':>18}")
+    print(f"{'agents':<22} {'N':>6} {'policy steps/s':>15} {'sim world-steps/s':>18} {'uncaptured':>11} {'physics only':>13}")
     for agents in pairs:
         for n in args.worlds:
             row = {"agents": list(agents), "worlds": n, "device": args.device}
             try:
                 row.update(env_rate(agents, eig, n, args.steps, args.device))
-                print(f"{','.join(agents):<22} {n:>6} {row['policy_steps_per_s']:>15.0f} {row['world_sim_steps_per_s']:>18.0f}", flush=True)
+                extra = "".join(
+                    f" {row[k]:>{w}.0f}" if k in row else f" {'-':>{w}}"
+                    for k, w in (("uncaptured_policy_steps_per_s", 11), ("physics_only_policy_steps_per_s", 13))
+                )
+                print(f"{','.join(agents):<22} {n:>6} {row['policy_steps_per_s']:>15.0f} {row['world_sim_steps_per_s']:>18.0f}{extra}", flush=True)
             except (RuntimeError, MemoryError) as e:  # one size failing leaves the others
                 row["error"] = f"{type(e).__name__}: {e}"[:500]
                 print(f"{','.join(agents):<22} {n:>6} failed: {row['error']}", flush=True)
             rows.append(row)
     if args.json:
-        write_text_atomic(args.json, json.dumps({"device": args.device, "steps": args.steps, "rows": rows}, indent=2))
+        card = torch.cuda.get_device_name() if args.device.startswith("cuda") else "cpu"
+        write_text_atomic(args.json, json.dumps({"device": args.device, "card": card, "steps": args.steps, "rows": rows}, indent=2))
     return 0
 
 

@@ -10,7 +10,9 @@ Two workloads at each world count B:
 
 Each timing: warm-up calls, then the median (and the minimum, in the JSON) of repeated calls, each
 synchronised. Run `python -m bench.kernels --help`. Success looks like: Warp's full-graph kernel at
-least as fast as torch at B = 4096, and the fused reward at least 3x faster than the composed torch ops.
+least as fast as torch at B = 4096 and, on a GPU, within 2x of its memory-bandwidth floor (the bytes
+it must move at the bandwidth of a device-to-device copy measured in the same run), and the fused
+reward at least 3x faster than the composed torch ops.
 """
 
 from __future__ import annotations
@@ -81,7 +83,9 @@ def torch_fused_reward(body_q, vertex_body, vertex_offset, ref_edge_index, ref_f
     pb = qb[..., :3] + quat_rotate(qb[..., 3:], vertex_offset[world, 1, ib])
     s, ref = pb - pa, ref_features[t]
     ls, lr = L_sim[:, None], L_ref[:, None]
-    d_l = (torch.linalg.vector_norm(s, dim=-1) / ls - torch.linalg.vector_norm(ref[..., :3], dim=-1) / lr).abs().sum(1)
+    ref_length = torch.linalg.vector_norm(ref[..., :3], dim=-1) / lr
+    emphasis = 1.0 + WEIGHTS.w_contact * torch.exp(-ref_length / WEIGHTS.contact_scale)
+    d_l = (emphasis * (torch.linalg.vector_norm(s, dim=-1) / ls - ref_length).abs()).sum(1)
     d_cp = (0.5 * (pa[..., 2] + pb[..., 2]) / ls - ref[..., 5] / lr).abs().sum(1)
     sxy, rxy = s[:, 0, :2], ref[:, 0, :2]
     ns, nr = torch.linalg.vector_norm(sxy, dim=-1), torch.linalg.vector_norm(rxy, dim=-1)
@@ -103,7 +107,9 @@ def numpy_fused_reward(body_q, vertex_body, vertex_offset, ref_edge_index, ref_f
     pb = qb[..., :3] + quat_rotate(qb[..., 3:], vertex_offset[world, 1, ib])
     s, ref = pb - pa, ref_features[t]
     ls, lr = L_sim[:, None], L_ref[:, None]
-    d_l = np.abs(np.linalg.norm(s, axis=-1) / ls - np.linalg.norm(ref[..., :3], axis=-1) / lr).sum(1)
+    ref_length = np.linalg.norm(ref[..., :3], axis=-1) / lr
+    emphasis = 1.0 + WEIGHTS.w_contact * np.exp(-ref_length / WEIGHTS.contact_scale)
+    d_l = (emphasis * np.abs(np.linalg.norm(s, axis=-1) / ls - ref_length)).sum(1)
     d_cp = np.abs(0.5 * (pa[..., 2] + pb[..., 2]) / ls - ref[..., 5] / lr).sum(1)
     sxy, rxy = s[:, 0, :2], ref[:, 0, :2]
     ns, nr = np.linalg.norm(sxy, axis=-1), np.linalg.norm(rxy, axis=-1)
@@ -141,9 +147,19 @@ def bench_full_graph(worlds: int, device: str, sync, rng) -> dict[str, dict[str,
     wout = wp.from_torch(out)
     times = {
         "warp": time_call(lambda: full_graph_features(wa, wb, out=wout), sync),
+        "warp_other_layout": time_call(lambda: full_graph_features(wa, wb, out=wout, per_element=device == "cpu"), sync),
         "warp_torch_io": time_call(lambda: full_graph_features(pa, pb, out=out), sync),
         "torch": time_call(lambda: torch_full_graph(pa, pb), sync),
     }
+    if device != "cpu":
+        # the floor: the bytes the kernel must move (read both characters, write every feature) at
+        # the bandwidth of a device-to-device copy measured here
+        moved = pa.numel() * 4 * 2 + out.numel() * 4
+        block = torch.empty(256 * 2**20 // 4, device=device)
+        target = torch.empty_like(block)
+        copy = time_call(lambda: target.copy_(block), sync)
+        bandwidth = 2 * block.numel() * 4 / copy["median"]
+        times["bandwidth_floor"] = {"median": moved / bandwidth, "min": moved / bandwidth, "repeats": 1, "bytes_per_s": bandwidth}
     if device == "cpu":
         times["numpy"] = time_call(lambda: numpy_full_graph(pos[0], pos[1]), sync)
     return times
@@ -198,7 +214,7 @@ def parse_threads(text: str) -> list[int]:
 def print_table(rows: list[dict]) -> None:
     header = (
         f"{'workload':<13}{'B':>7}{'thr':>5}{'warp ms':>10}{'warp+io ms':>12}"
-        f"{'torch ms':>10}{'numpy ms':>10}{'torch/warp':>12}"
+        f"{'torch ms':>10}{'numpy ms':>10}{'torch/warp':>12}{'warp/floor':>12}"
     )
     print(header)
     print("-" * len(header))
@@ -209,6 +225,7 @@ def print_table(rows: list[dict]) -> None:
         print(
             f"{r['workload']:<13}{r['worlds']:>7}{r['torch_threads']:>5}{t['warp'] * 1e3:10.3f}{via * 1e3:12.3f}"
             f"{t['torch'] * 1e3:10.3f}{numpy_ms}{t['torch'] / t['warp']:12.2f}"
+            + (f"{t['warp'] / t['bandwidth_floor']:12.2f}" if "bandwidth_floor" in t else f"{'-':>12}")
         )
 
 

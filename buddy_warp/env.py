@@ -10,7 +10,7 @@ Episodes: each world starts at a random frame of the demonstration, both agents 
 demonstrator's pelvis is (xy), facing the demonstrator's heading (``buddy_warp.quat.person_heading``),
 in their neutral pose plus noise. An episode ends by termination (an agent's root below its fall height, or a non-finite value in the
 world's state: that world is reset, never an exception) or by time-out (``episode_seconds`` or the
-rest of the clip, whichever is shorter). Done worlds are reset inside ``step``; the observation
+rest of the clip, whichever is shorter; by default the rest of the clip). Done worlds are reset inside ``step``; the observation
 returned is the first of the new episode.
 
 All state stays in Warp/torch arrays on the env's device; the step loop makes no host copies (views
@@ -54,6 +54,7 @@ import numpy as np
 import torch
 import warp as wp
 
+from buddy_warp.capture import StepGraph, torch_stream
 from buddy_warp.eig import EmbeddedGraph
 from buddy_warp.embodiments import ROOT_COORDS, Embodiment, correspond, get_embodiment
 from buddy_warp.errors import BuddyError
@@ -66,6 +67,8 @@ from buddy_warp.world import AgentSlot, PairWorld, build_world_batch, check_solv
 from kernels.interaction_graph import embedded_graph_features_from_body_q
 from kernels.rewards import FusedInteractionReward, RewardWeights, root_regularisers, torque_penalty
 
+#: the shortest episode a random start leaves before the clip's end (s)
+MIN_EPISODE_SECONDS = 1.0
 #: policy steps between buffer checks on a GPU (each reads two counters back to the host)
 BUFFER_CHECK_INTERVAL = 100
 
@@ -115,7 +118,12 @@ class EnvConfig:
     """The options of an ``InteractionEnv``; the defaults work. Written into a run folder
     (``to_dict``) and read back (``from_dict``), so a run is rebuilt as it was trained.
 
-    episode_seconds: longest episode (s; the rest of the clip may cut it shorter). sim_dt: sim step
+    episode_seconds: longest episode (s; the rest of the clip cuts it shorter: by default an episode
+    runs from its random start frame to the clip's end, so the policy keeps the interaction going).
+    first_frame_starts: the fraction of resets that start at the clip's first frame, the others at a
+    uniformly random frame. Episodes that run to the clip's end visit a late frame more often than an
+    early one (every episode started before it reaches it); starting some at frame 0 evens that out,
+    and frame 0 is where the whole-clip evaluation and the export start. sim_dt: sim step
     (s). decimation: sim steps per policy step. future_frames: reference frames ahead observed.
     reward_weights, regulariser_weights, reset_noise: the weights and noise dataclasses.
     solver_options: SolverMuJoCo keyword arguments over ``pair_solver_options`` (JSON values; None
@@ -123,7 +131,8 @@ class EnvConfig:
     physics: "auto", "mujoco_c" or "mujoco_warp" (module docstring).
     """
 
-    episode_seconds: float = 5.0
+    episode_seconds: float = 20.0
+    first_frame_starts: float = 0.5
     sim_dt: float = 1.0 / 120.0
     decimation: int = 2
     future_frames: tuple[int, ...] = (0, 3, 6, 10)
@@ -137,6 +146,10 @@ class EnvConfig:
         set_ = object.__setattr__  # frozen: normalise the values once, here
         set_(self, "episode_seconds", _check_number("EnvConfig.episode_seconds", self.episode_seconds, 0.0, strictly=True))
         set_(self, "sim_dt", _check_number("EnvConfig.sim_dt", self.sim_dt, 0.0, strictly=True))
+        fraction = _check_number("EnvConfig.first_frame_starts", self.first_frame_starts, 0.0)
+        if fraction > 1.0:
+            raise BuddyError(f"EnvConfig.first_frame_starts: must be <= 1, got {fraction!r}")
+        set_(self, "first_frame_starts", fraction)
         if isinstance(self.decimation, bool) or not isinstance(self.decimation, int) or self.decimation < 1:
             raise BuddyError(f"EnvConfig.decimation: expected an integer >= 1, got {self.decimation!r}")
         frames = self.future_frames
@@ -222,10 +235,12 @@ class InteractionEnv:
         seed: int = 0,
         config: EnvConfig = EnvConfig(),
         physics_threads: int | None = None,
+        capture: bool | None = None,
     ) -> None:
         """``num_worlds`` worlds of the two embodiments named by ``agents`` imitating ``eig`` on
         ``device``; ``seed`` seeds start frames and reset noise; ``physics_threads``: threads of
-        mujoco_c (default: this process's share of the cores)."""
+        mujoco_c (default: this process's share of the cores); ``capture``: replay each step as a
+        CUDA graph (``buddy_warp.capture``; default: on CUDA with mujoco_warp)."""
         if len(agents) != 2:
             raise BuddyError(f"agents must name two embodiments, got {agents!r}")
         self.config = config
@@ -273,6 +288,20 @@ class InteractionEnv:
         self.action_dims = (self.slots[0].action_dim, self.slots[1].action_dim)
         self.critic_obs_dim = self.obs_dims[0] + self.obs_dims[1]
 
+        # the step's inputs, updated in place before each (possibly captured) step: actions, PD
+        # targets as joint coordinates, and the uniform noise in [-1, 1] its resets draw from
+        self._actions_in = [torch.zeros(W, n, device=dev) for n in self.action_dims]
+        self._targets_in = [torch.zeros(W, slot.coord_count, device=dev) for slot in self.slots]
+        self._noise_columns = self._noise_layout()
+        self._noise = torch.zeros(W, self._noise_columns[-1][1], device=dev)
+        if capture is None:
+            capture = not self._on_cpu and self.physics == "mujoco_warp"
+        self._steps = {
+            "actions": StepGraph(self._step_actions, dev, capture),
+            "targets": StepGraph(self._step_targets, dev, capture),
+        }
+        self.captured = bool(capture)
+
     # ------------------------------------------------------------------ setup
 
     def _tensor(self, x: np.ndarray | list, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -317,6 +346,8 @@ class InteractionEnv:
         self._fk_mask = torch.zeros(2 * W, dtype=torch.bool, device=self.device)
         self._solver_mask = torch.zeros(W + 1, dtype=torch.bool, device=self.device)
         self._fk_mask_wp = wp.from_torch(self._fk_mask, dtype=wp.bool)
+        self._x_axis = torch.tensor([1.0, 0.0, 0.0], device=self.device).expand(W, 3)
+        self._z_axis = torch.tensor([0.0, 0.0, 1.0], device=self.device).expand(W, 3)
         self._solver_mask_wp = wp.from_torch(self._solver_mask, dtype=wp.bool)
 
     def _setup_reference(self) -> None:
@@ -410,8 +441,10 @@ class InteractionEnv:
         others keep their state. Returns the observation of every world."""
         if mask is None:
             mask = torch.ones(self.num_worlds, dtype=torch.bool, device=self.device)
-        self._reset_worlds(mask.to(self.device, torch.bool))
-        return self._observe()
+        with torch_stream(self.device):
+            self._draw_noise()
+            self._reset_worlds(mask.to(self.device, torch.bool))
+            return self._observe()
 
     def reset_to(self, frame: int, joint_q: tuple[torch.Tensor, torch.Tensor] | None = None, noise: bool = False) -> Obs:
         """Reset every world at demonstration frame ``frame``; ``joint_q`` (agent 0 [coords_0], agent 1
@@ -420,8 +453,10 @@ class InteractionEnv:
             raise BuddyError(f"start frame must lie in [0, {self.num_frames - 2}], got {frame}")
         mask = torch.ones(self.num_worlds, dtype=torch.bool, device=self.device)
         start = torch.full((self.num_worlds,), int(frame), dtype=torch.int64, device=self.device)
-        self._reset_worlds(mask, start, joint_q, noise)
-        return self._observe()
+        with torch_stream(self.device):
+            self._draw_noise()
+            self._reset_worlds(mask, start, joint_q, noise)
+            return self._observe()
 
     def seed(self, seed: int) -> None:
         """Reseed the generator of start frames and reset noise (e.g. for a reproducible evaluation)."""
@@ -432,10 +467,24 @@ class InteractionEnv:
         worlds reset all at once (at the start of training) then spread over the episode and not
         time out in lockstep. Changes no state: only when the current episodes end."""
         cut = torch.randint(1, self.episode_steps + 1, (self.num_worlds,), generator=self._generator, device=self.device)
-        self.episode_length = torch.minimum(self.episode_length, torch.maximum(cut, self.steps + 1))
+        self.episode_length.copy_(torch.minimum(self.episode_length, torch.maximum(cut, self.steps + 1)))
 
-    def _uniform(self, shape: tuple[int, ...], scale: float) -> torch.Tensor:
-        return (torch.rand(shape, generator=self._generator, device=self.device) * 2.0 - 1.0) * scale
+    def _noise_layout(self) -> list[tuple[int, int]]:
+        """Column ranges of the reset noise: the start frame (2: at frame 0 or not, which frame), then
+        per agent xy (2), yaw (1) and joints."""
+        columns, first = [], 0
+        for width in [2] + [n for slot in self.slots for n in (2, 1, slot.action_dim)]:
+            columns.append((first, first + width))
+            first += width
+        return columns
+
+    def _draw_noise(self) -> None:
+        self._noise.uniform_(-1.0, 1.0, generator=self._generator)
+
+    def _uniform(self, part: int, scale: float) -> torch.Tensor:
+        """Noise part ``part`` of ``_noise_layout`` [W, width], uniform in [-scale, scale]."""
+        a, b = self._noise_columns[part]
+        return self._noise[:, a:b] * scale
 
     def _reset_worlds(
         self,
@@ -444,15 +493,23 @@ class InteractionEnv:
         joint_q: tuple[torch.Tensor, torch.Tensor] | None = None,
         noise: bool = True,
     ) -> None:
-        """Reset the worlds where ``mask`` [W] is true (on the device, no host round trip)."""
+        """Reset the worlds where ``mask`` [W] is true (on the device, no host round trip; random
+        values from ``_noise``, drawn before; state tensors updated in place: capturable)."""
         W = self.num_worlds
         last = self.num_frames - 1
         if start is None:
-            span = max(1, last - int(round(self.episode_steps * self._frames_per_step)))
-            start = torch.randint(0, span, (W,), generator=self._generator, device=self.device)
+            # an episode shorter than the clip has room to run whole; a longer one starts anywhere
+            # but in the clip's last MIN_EPISODE_SECONDS and runs to its end
+            tail = self.episode_steps * self._frames_per_step
+            if tail >= last:
+                tail = MIN_EPISODE_SECONDS * self.eig.fps
+            span = max(1, last - int(round(tail)))
+            u = self._uniform(0, 0.5) + 0.5  # [W, 2] in [0, 1]
+            start = (u[:, 1] * span).to(torch.int64).clamp(0, span - 1)
+            start = torch.where(u[:, 0] < self.config.first_frame_starts, torch.zeros_like(start), start)
         steps_left = torch.floor((last - start).to(torch.float32) / self._frames_per_step).to(torch.int64)
-        self.start_frame = torch.where(mask, start, self.start_frame)
-        self.episode_length = torch.where(mask, steps_left.clamp(1, self.episode_steps), self.episode_length)
+        self.start_frame.copy_(torch.where(mask, start, self.start_frame))
+        self.episode_length.copy_(torch.where(mask, steps_left.clamp(1, self.episode_steps), self.episode_length))
         self.steps.masked_fill_(mask, 0)
         self.frame.copy_(torch.where(mask, start.to(torch.int32), self.frame))
 
@@ -466,17 +523,18 @@ class InteractionEnv:
             else:
                 new_q = p["neutral_q"].expand(W, -1).clone()
                 pelvis = self.ref_positions[start, a, JOINT_INDEX["pelvis"]]  # [W, 3]
-                yaw = self.ref_heading[start, a] + self._uniform((W,), noise_scale.yaw)
-                new_q[:, 0:2] = pelvis[:, :2] * self.align_scale[a] + self._uniform((W, 2), noise_scale.xy)
+                part = 1 + 3 * a
+                yaw = self.ref_heading[start, a] + self._uniform(part + 1, noise_scale.yaw)[:, 0]
+                new_q[:, 0:2] = pelvis[:, :2] * self.align_scale[a] + self._uniform(part, noise_scale.xy)
                 new_q[:, 3:7] = quat_mul(yaw_quat(yaw), new_q[:, 3:7])
             if noise_scale.joint > 0:
-                jitter = self._uniform((W, slot.action_dim), noise_scale.joint) * p["position"]
+                jitter = self._uniform(3 + 3 * a, noise_scale.joint) * p["position"]
                 new_q[:, ROOT_COORDS:] = torch.clamp(new_q[:, ROOT_COORDS:] + jitter, p["lower"], p["upper"])
             q[:, c0:c1] = torch.where(mask[:, None], new_q, q[:, c0:c1])
             qd[:, slot.dof_offset : slot.dof_offset + slot.dof_count].masked_fill_(mask[:, None], 0.0)
         # a fresh episode starts from zero action: targets at the neutral pose, wheels still
         self._apply_actions([torch.zeros(W, n, device=self.device) for n in self.action_dims], mask)
-        self._fk_mask.copy_(mask.repeat_interleave(2))
+        self._fk_mask.copy_(mask[:, None].expand(W, 2).reshape(-1))
         self._solver_mask[:W].copy_(mask)
         newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._fk_mask_wp)
         body_qd.masked_fill_(mask[:, None, None], 0.0)
@@ -517,14 +575,36 @@ class InteractionEnv:
         "terminated" [W] bool, "r_ic" [W], "d_l", "d_ed", "d_cp", "d_far" [W], "height_error" [W, 2],
         "tilt" [W, 2], "torque" [W], "frame" [W] (the reference frame the reward used).
         """
-        self._apply_actions(actions)
+        for given, static in zip(actions, self._actions_in):
+            static.copy_(given)
+        return self._step("actions")
+
+    def _step_actions(self) -> tuple[Obs, torch.Tensor, torch.Tensor, dict]:
+        self._apply_actions(self._actions_in)
         return self._advance()
+
+    def _step_targets(self) -> tuple[Obs, torch.Tensor, torch.Tensor, dict]:
+        self._apply_joint_targets(self._targets_in)
+        return self._advance()
+
+    def _step(self, kind: str) -> tuple[Obs, torch.Tensor, torch.Tensor, dict]:
+        """One policy step of the (captured) step function ``kind``; the buffer checks that read
+        back to the host run outside it. With capture, the returned tensors are overwritten by the
+        next step."""
+        with torch_stream(self.device):
+            self._draw_noise()
+            out = self._steps[kind]()
+            self._policy_steps += 1
+            if not self._on_cpu and self._policy_steps % BUFFER_CHECK_INTERVAL == 0:
+                self.buffers.check()
+        return out
 
     def step_targets(self, targets: list[torch.Tensor]) -> tuple[Obs, torch.Tensor, torch.Tensor, dict]:
         """Like ``step`` but with PD targets given as full joint coordinates per agent, [W, coords_a]
         (the free root part is ignored): plays a kinematic trajectory through the physics."""
-        self._apply_joint_targets(targets)
-        return self._advance()
+        for given, static in zip(targets, self._targets_in):
+            static.copy_(given)
+        return self._step("targets")
 
     def frame_after(self, steps: torch.Tensor) -> torch.Tensor:
         """Reference frame [W] int32 of each world after ``steps`` [W] policy steps of its episode
@@ -549,9 +629,11 @@ class InteractionEnv:
             self._views["state_0"], self._views["state_1"] = self._views["state_1"], self._views["state_0"]
             if self._on_cpu:
                 self.buffers.check()
-        self._policy_steps += 1
-        if not self._on_cpu and self._policy_steps % BUFFER_CHECK_INTERVAL == 0:
-            self.buffers.check()
+        if self.decimation % 2 and self.captured:
+            # a replayed graph reads the buffers it was captured with: end in them
+            self._copy_state(self.state_0, self.state_1)
+            self.state_0, self.state_1 = self.state_1, self.state_0
+            self._views["state_0"], self._views["state_1"] = self._views["state_1"], self._views["state_0"]
         self.steps += 1
         self.frame.copy_(self.frame_after(self.steps))
 
@@ -603,6 +685,11 @@ class InteractionEnv:
         self._reset_worlds(done)
         return self._observe(), reward, done, info
 
+    @staticmethod
+    def _copy_state(source: newton.State, target: newton.State) -> None:
+        for name in ("body_q", "body_qd", "joint_q", "joint_qd"):
+            wp.copy(getattr(target, name), getattr(source, name))
+
     def _compute_torque(self) -> None:
         """PD torque of every actuated dof [W, action_0 + action_1], clamped to the effort limits:
         ke (q_target - q) + kd (qd_target - qd), the drive law of both position and velocity dofs."""
@@ -641,8 +728,8 @@ class InteractionEnv:
             b = 1 - a
             cos, sin = torch.cos(-yaw[a]), torch.sin(-yaw[a])
             local_rot = quat_mul(yaw_quat(-yaw[a]), root_rot[a])
-            x_axis = quat_rotate(local_rot, torch.tensor([1.0, 0.0, 0.0], device=self.device).expand(W, 3))
-            z_axis = quat_rotate(local_rot, torch.tensor([0.0, 0.0, 1.0], device=self.device).expand(W, 3))
+            x_axis = quat_rotate(local_rot, self._x_axis)
+            z_axis = quat_rotate(local_rot, self._z_axis)
             lin = rotate_z(body_qd[:, roots[a], :3], cos, sin)
             ang = rotate_z(body_qd[:, roots[a], 3:6], cos, sin)
             joint_pos = (q[:, slot.joint_coords] - p["neutral_q"][ROOT_COORDS:]) * p["position"]

@@ -110,11 +110,13 @@ def make_env(
     seed: int,
     config: EnvConfig | None = None,
     physics_threads: int | None = None,
+    capture: bool | None = None,
 ) -> InteractionEnv:
-    """The env of a pair on ``eig``: ``worlds`` worlds on ``device``, built with ``config``."""
+    """The env of a pair on ``eig``: ``worlds`` worlds on ``device``, built with ``config``;
+    ``capture``: its step replayed as a CUDA graph (default: on CUDA)."""
     return InteractionEnv(
         agents=agents, eig=eig, num_worlds=worlds, device=device, seed=seed, config=config or EnvConfig(),
-        physics_threads=physics_threads,
+        physics_threads=physics_threads, capture=capture,
     )
 
 

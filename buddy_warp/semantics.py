@@ -14,7 +14,9 @@ compares the agents with the demonstration. Every threshold is a fixed fraction 
   size, ``L_pair`` the mean of the two members' L). ``contact_recall``: of the demonstration's
   frames with a touching pair, the fraction where the agents touch at one of that frame's pairs
   (the same joints through the correspondence); ``false_contact``: of the agents' frames with a
-  touching pair, the fraction where the demonstration has none.
+  touching pair, the fraction where the demonstration has none. ``contact_height``: where the
+  hands meet (m), the mean height of the midpoint of the closest touching pair of hands (one
+  member's wrist within the contact distance of the other's) over the frames with such a pair.
 - relative motion: the horizontal root-to-root distance / L_pair and the relative heading over time
   against the demonstration's (error statistics), and the angle swept around each other (the
   unwrapped bearing of the root-to-root vector, last frame minus first).
@@ -47,6 +49,7 @@ from buddy_warp.skeleton import END_EFFECTORS, JOINT_INDEX, NUM_JOINTS, REST_OFF
 #: the SMPL rest size the contact radius is given at: its pelvis height (m)
 SMPL_LENGTH = float(REST_OFFSETS[0, 2])
 _END_EFFECTORS = np.array([JOINT_INDEX[e] for e in END_EFFECTORS])
+_HANDS = np.array([JOINT_INDEX["l_wrist"], JOINT_INDEX["r_wrist"]])
 _PELVIS, _NECK = JOINT_INDEX["pelvis"], JOINT_INDEX["neck"]
 
 
@@ -180,12 +183,36 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
+def _contact_distance(motion: PairMotion, config: SemanticConfig) -> float:
+    """The distance (m) below which two end effectors of this pair touch."""
+    return config.contact_radius * float(motion.lengths.mean()) / SMPL_LENGTH
+
+
 def _touching(motion: PairMotion, config: SemanticConfig) -> np.ndarray:
     """[T, 5, 5] bool: end effector i of member 0 within the contact distance of end effector j of member 1."""
     v = motion.vertices
     ee0, ee1 = v[:, 0, _END_EFFECTORS], v[:, 1, _END_EFFECTORS]
     dist = np.linalg.norm(ee0[:, :, None] - ee1[:, None], axis=-1)
-    return dist < config.contact_radius * motion.lengths.mean() / SMPL_LENGTH
+    return dist < _contact_distance(motion, config)
+
+
+def contact_height(
+    motion: PairMotion, config: SemanticConfig = SemanticConfig(), valid: np.ndarray | None = None
+) -> float | None:
+    """Where the two members' hands meet: the mean height (m) of the midpoint of the closest pair
+    of hands (a wrist of member 0 and one of member 1) over the frames where that pair is within
+    the contact distance and ``valid`` [T] holds (default ``motion.valid``); None where they never
+    meet."""
+    v = motion.vertices
+    hands0, hands1 = v[:, 0, _HANDS], v[:, 1, _HANDS]  # [T, 2, 3] each
+    dist = np.linalg.norm(hands0[:, :, None] - hands1[:, None], axis=-1).reshape(len(v), -1)  # [T, 4]
+    closest = dist.argmin(axis=1)
+    t = np.arange(len(v))
+    meet = (dist[t, closest] < _contact_distance(motion, config)) & (motion.valid if valid is None else valid)
+    if not meet.any():
+        return None
+    i, j = np.divmod(closest[meet], 2)
+    return float((0.5 * (hands0[t[meet], i, 2] + hands1[t[meet], j, 2])).mean())
 
 
 def _roots(motion: PairMotion) -> tuple[np.ndarray, np.ndarray]:
@@ -244,7 +271,7 @@ def interaction_measures(
     """The agents' measures against the demonstration (module docstring), both over the same T frames.
 
     edges: [E, 2] the graph's edges (``graph_edges``); fps: frames per second of both motions.
-    Returns contact_recall, false_contact, contact_fraction, distance_error_mean/_rms/_max,
+    Returns contact_recall, false_contact, contact_fraction, contact_height, distance_error_mean/_rms/_max,
     heading_error_mean/_max (rad), swept_angle, swept_angle_demo (rad), bearing_error_mean (rad),
     lag_frames, lag_s, correlation, concordance, correlation_at_zero, fell, fall_frame, upright_fraction,
     valid_fraction, frames.
@@ -264,6 +291,7 @@ def interaction_measures(
     out["contact_recall"] = float(matched[demo_frames].mean()) if demo_frames.any() else None
     out["false_contact"] = float((~demo_frames[agent_frames]).mean()) if agent_frames.any() else None
     out["contact_fraction"] = float(agent_frames.mean())
+    out["contact_height"] = contact_height(agents, config, valid)
 
     d_ref, bearing_ref = _roots(reference)
     d_agent, bearing_agent = _roots(agents)

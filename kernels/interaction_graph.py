@@ -55,6 +55,27 @@ def full_graph_kernel(
 
 
 @wp.kernel
+def full_graph_element_kernel(
+    pos_a: wp.array2d(dtype=wp.vec3),  # [B, Na]
+    pos_b: wp.array2d(dtype=wp.vec3),  # [B, Nb]
+    features: wp.array3d(dtype=wp.float32),  # [B, Na*Nb, 6]
+):
+    # one thread per output float (world b, flat index f = e * 6 + c): neighbouring GPU threads
+    # write neighbouring addresses, so the writes, nearly all of the traffic, coalesce
+    b, f = wp.tid()
+    nb = pos_b.shape[1]
+    e = f // 6
+    c = f - 6 * e
+    i = e // nb
+    pa = pos_a[b, i]
+    pb = pos_b[b, e - i * nb]
+    if c < 3:
+        features[b, e, c] = pb[c] - pa[c]
+    else:
+        features[b, e, c] = 0.5 * (pa[c - 3] + pb[c - 3])
+
+
+@wp.kernel
 def embedded_graph_kernel(
     pos_a: wp.array2d(dtype=wp.vec3),  # [B, Na]
     pos_b: wp.array2d(dtype=wp.vec3),  # [B, Nb]
@@ -108,12 +129,16 @@ def _check_positions(pos_a: wp.array, pos_b: wp.array) -> None:
         raise ValueError(f"pos_a and pos_b must have the same worlds B, got {pos_a.shape[0]} and {pos_b.shape[0]}")
 
 
-def full_graph_features(pos_a: ArrayLike, pos_b: ArrayLike, out: ArrayLike | None = None) -> ArrayLike:
+def full_graph_features(
+    pos_a: ArrayLike, pos_b: ArrayLike, out: ArrayLike | None = None, per_element: bool | None = None
+) -> ArrayLike:
     """Features of the fully connected graph between two characters.
 
     pos_a [B, Na, 3], pos_b [B, Nb, 3] -> features [B, Na*Nb, 6], edge e = i*Nb + j, feature
     (pos_b[j] - pos_a[i], (pos_a[i] + pos_b[j]) / 2). `out` [B, Na*Nb, 6] float32, if given, is
-    overwritten and returned. Positions may also be Warp arrays of wp.vec3 [B, N].
+    overwritten and returned. Positions may also be Warp arrays of wp.vec3 [B, N]. `per_element`:
+    one thread per output value (the GPU's layout; default on CUDA) or one per vertex of a looping
+    over b (the CPU's; bench.kernels compares both).
     """
     torch_out = any_torch(pos_a, pos_b)
     a = as_warp_points(pos_a, "pos_a")
@@ -122,7 +147,13 @@ def full_graph_features(pos_a: ArrayLike, pos_b: ArrayLike, out: ArrayLike | Non
     device = check_same_device({"pos_a": a, "pos_b": b})
     worlds, na, nb = a.shape[0], a.shape[1], b.shape[1]
     features = output_array(out, (worlds, na * nb, FEATURE_DIM), device, "out")
-    wp.launch(full_graph_kernel, dim=(worlds, na), inputs=[a, b], outputs=[features], device=device)
+    if per_element is None:
+        per_element = device.is_cuda
+    if per_element:
+        dim, kernel = (worlds, na * nb * FEATURE_DIM), full_graph_element_kernel
+    else:
+        dim, kernel = (worlds, na), full_graph_kernel
+    wp.launch(kernel, dim=dim, inputs=[a, b], outputs=[features], device=device)
     return returned(features, out, torch_out)
 
 

@@ -3,11 +3,19 @@
 Interaction consistency (the one source of this formula). With the simulated agents' embedded-graph
 features F^ [k, 6], the reference features F [k, 6] and morphology lengths L^ (sim) and L (reference):
 
-    d_l   = sum_m | |F^_m[:3]| / L^ - |F_m[:3]| / L |          edge lengths
+    d_l   = sum_m c_m | |F^_m[:3]| / L^ - |F_m[:3]| / L |      edge lengths
+    c_m   = 1 + w_contact exp(-(|F_m[:3]| / L) / contact_scale)   contact emphasis
     d_ed  = 1 - cos(angle between xy of F^_0[:3] and xy of F_0[:3])   root-edge heading (edge 0)
     d_cp  = sum_m | F^_m[5] / L^ - F_m[5] / L |                edge-midpoint heights
     d_far = d_l
     r     = 0.9 exp(-w_l d_l) exp(-w_ed d_ed) exp(-w_cp d_cp) + 0.1 exp(-w_far d_far)
+
+The contact emphasis c_m is not in the paper's formula (there c_m = 1, i.e. ``w_contact = 0``). An
+edge that is (nearly) a contact in the demonstration, such as held hands, weighs up to 1 + w_contact
+times a long one. With equal weights, a body whose reach differs from the demonstrators' (a Stretch,
+whose arm slides out sideways) scores better by keeping the long root-root edge exact and its
+grippers apart than by stepping back far enough to join them; the joined hands are what a person
+sees of the interaction.
 
 d_ed is computed as |u^ - u|^2 / 2 with u^, u the unit xy directions (equal to 1 - cos, without the
 cancellation of 1 - cos for small angles). Zero-length guard: when either xy projection is shorter than
@@ -49,9 +57,13 @@ class RewardWeights:
     far term still rewards progress when the agents are far from the reference."""
 
     w_l: float = 2.0
-    w_ed: float = 1.0
+    w_ed: float = 2.0
     w_cp: float = 2.0
     w_far: float = 0.5
+    #: extra weight of an edge of the demonstration's length 0 (contact emphasis; 0: the paper's d_l)
+    w_contact: float = 4.0
+    #: reference edge length (/ L) over which the emphasis decays by e
+    contact_scale: float = 0.1
 
 
 @wp.func
@@ -75,9 +87,10 @@ def combined_reward(
 
 
 @wp.func
-def edge_length_distance(s: wp.vec3, r: wp.vec3, inv_ls: float, inv_lr: float) -> float:
-    """One edge's term of d_l: | |s|/L^ - |r|/L |."""
-    return wp.abs(wp.length(s) * inv_ls - wp.length(r) * inv_lr)
+def edge_length_distance(s: wp.vec3, r: wp.vec3, inv_ls: float, inv_lr: float, w_contact: float, contact_scale: float) -> float:
+    """One edge's term of d_l: c | |s|/L^ - |r|/L |, c = 1 + w_contact exp(-(|r|/L) / contact_scale)."""
+    ref = wp.length(r) * inv_lr
+    return (1.0 + w_contact * wp.exp(-ref / contact_scale)) * wp.abs(wp.length(s) * inv_ls - ref)
 
 
 @wp.func
@@ -117,6 +130,8 @@ def interaction_reward_kernel(
     w_ed: float,
     w_cp: float,
     w_far: float,
+    w_contact: float,
+    contact_scale: float,
     reward: wp.array(dtype=wp.float32),  # [B]
     terms: wp.array2d(dtype=wp.float32),  # [B, 4]
 ):
@@ -129,7 +144,7 @@ def interaction_reward_kernel(
     for m in range(feat_sim.shape[1]):
         s = wp.vec3(feat_sim[b, m, 0], feat_sim[b, m, 1], feat_sim[b, m, 2])
         r = wp.vec3(feat_ref[b, m, 0], feat_ref[b, m, 1], feat_ref[b, m, 2])
-        d_l += edge_length_distance(s, r, inv_ls, inv_lr)
+        d_l += edge_length_distance(s, r, inv_ls, inv_lr, w_contact, contact_scale)
         d_cp += edge_height_distance(feat_sim[b, m, 5], feat_ref[b, m, 5], inv_ls, inv_lr)
     d_ed = root_edge_heading_distance(feat_sim[b, 0, 0], feat_sim[b, 0, 1], feat_ref[b, 0, 0], feat_ref[b, 0, 1])
     store_reward(b, d_l, d_ed, d_cp, w_l, w_ed, w_cp, w_far, reward, terms)
@@ -149,6 +164,8 @@ def fused_interaction_reward_kernel(
     w_ed: float,
     w_cp: float,
     w_far: float,
+    w_contact: float,
+    contact_scale: float,
     reward: wp.array(dtype=wp.float32),  # [W]
     terms: wp.array2d(dtype=wp.float32),  # [W, 4]
 ):
@@ -165,7 +182,7 @@ def fused_interaction_reward_kernel(
         pb = vertex_world_position(body_q, vertex_body, vertex_offset, w, 1, ref_edge_index[t, m, 1])
         s = pb - pa
         r = wp.vec3(ref_features[t, m, 0], ref_features[t, m, 1], ref_features[t, m, 2])
-        d_l += edge_length_distance(s, r, inv_ls, inv_lr)
+        d_l += edge_length_distance(s, r, inv_ls, inv_lr, w_contact, contact_scale)
         d_cp += edge_height_distance(0.5 * (pa[2] + pb[2]), ref_features[t, m, 5], inv_ls, inv_lr)
         if m == 0:
             d_ed = root_edge_heading_distance(s[0], s[1], r[0], r[1])
@@ -225,6 +242,8 @@ def interaction_reward(
     w_cp: float = RewardWeights.w_cp,
     w_far: float = RewardWeights.w_far,
     out: tuple[ArrayLike, ArrayLike] | None = None,
+    w_contact: float = RewardWeights.w_contact,
+    contact_scale: float = RewardWeights.contact_scale,
 ) -> tuple[ArrayLike, dict[str, ArrayLike]]:
     """Interaction-consistency reward from ready-made features (formula in the module docstring).
 
@@ -232,6 +251,8 @@ def interaction_reward(
     {"d_l", "d_ed", "d_cp", "d_far"} each [B], views of the columns of one [B, 4] array).
     `out` = (reward [B], terms [B, 4]) float32, if given, is overwritten.
     """
+    if not contact_scale > 0:
+        raise ValueError(f"contact_scale must be positive, got {contact_scale}")
     torch_out = any_torch(feat_sim, feat_ref, L_sim, L_ref)
     fs = as_warp(feat_sim, wp.float32, 3, "feat_sim")
     fr = as_warp(feat_ref, wp.float32, 3, "feat_ref")
@@ -248,7 +269,7 @@ def interaction_reward(
     wp.launch(
         interaction_reward_kernel,
         dim=worlds,
-        inputs=[fs, fr, ls, lr, float(w_l), float(w_ed), float(w_cp), float(w_far)],
+        inputs=[fs, fr, ls, lr, float(w_l), float(w_ed), float(w_cp), float(w_far), float(w_contact), float(contact_scale)],
         outputs=[reward, terms],
         device=device,
     )
@@ -286,7 +307,9 @@ class _FusedStatic:
         )
         self.arrays = (vb, vo, edges, feats)
         self.lengths = (ls, lr)
-        self.weights = (float(weights.w_l), float(weights.w_ed), float(weights.w_cp), float(weights.w_far))
+        self.weights = tuple(
+            float(getattr(weights, name)) for name in ("w_l", "w_ed", "w_cp", "w_far", "w_contact", "contact_scale")
+        )
         given_reward, given_terms = (None, None) if out is None else out
         self.reward = output_array(given_reward, (self.worlds,), self.device, "out[0]")
         self.terms = output_array(given_terms, (self.worlds, len(TERM_NAMES)), self.device, "out[1]")

@@ -3,7 +3,7 @@
 InterHuman stores each clip as ``DIR/person1/ID.npy`` and ``DIR/person2/ID.npy``: float32
 [T, 492] at 30 fps, Z-up metres, whose columns 0:66 are the 22 SMPL joint positions, joint-major
 (joint j at columns 3j:3j+3). Those columns are loaded exactly; ``canonical=True`` moves the pair
-rigidly so the feet touch the floor, person 1's first pelvis is at the xy origin and person 1
+rigidly so the feet stand on the floor, person 1's first pelvis is at the xy origin and person 1
 faces +X.
 """
 
@@ -20,6 +20,8 @@ from buddy_warp.skeleton import JOINT_INDEX, NUM_JOINTS
 
 INTERHUMAN_FPS = 30.0
 INTERHUMAN_COLUMNS = 492
+#: Fraction of frames whose lowest foot may be below the floor of ``canonical_frame``.
+FLOOR_QUANTILE = 0.1
 _FOOT_JOINTS = [JOINT_INDEX[n] for n in ("l_ankle", "r_ankle", "l_foot", "r_foot")]
 
 
@@ -56,13 +58,16 @@ def facing_angle(pose: np.ndarray) -> float:
 
 
 def canonical_frame(positions: np.ndarray) -> np.ndarray:
-    """Move a pair [T, 2, 22, 3] rigidly: the lowest foot joint of the clip onto z = 0, person 1's
-    first pelvis to the xy origin, person 1's first heading to +X. Returns float32 [T, 2, 22, 3]."""
+    """Move a pair [T, 2, 22, 3] rigidly: the floor onto z = 0, person 1's first pelvis to the xy
+    origin, person 1's first heading to +X. Returns float32 [T, 2, 22, 3].
+
+    The floor is the height the lowest foot joint of each frame keeps in all but ``FLOOR_QUANTILE``
+    of the frames, so a few frames with a foot through the floor (capture errors) do not lift the pair."""
     pos = np.asarray(positions, dtype=np.float64)
     angle = facing_angle(pos[0, 0])
     c, s = np.cos(-angle), np.sin(-angle)
     turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    origin = np.array([pos[0, 0, 0, 0], pos[0, 0, 0, 1], pos[:, :, _FOOT_JOINTS, 2].min()])
+    origin = np.array([pos[0, 0, 0, 0], pos[0, 0, 0, 1], np.quantile(pos[:, :, _FOOT_JOINTS, 2].min(axis=(1, 2)), FLOOR_QUANTILE)])
     return ((pos - origin) @ turn.T).astype(np.float32)
 
 

@@ -55,13 +55,18 @@ def body_q_features(body_q, vertex_body, vertex_offset, edge_index) -> np.ndarra
     return edge_features(p[w, 0, edge_index[..., 0]], p[w, 1, edge_index[..., 1]])
 
 
-def interaction_terms(feat_sim, feat_ref, L_sim, L_ref, eps: float = 1e-6) -> dict[str, np.ndarray]:
-    """The DESIGN.md distances in float64: d_l, d_ed (1 - cos; 1 when an xy length < eps), d_cp, d_far."""
+def interaction_terms(
+    feat_sim, feat_ref, L_sim, L_ref, w_contact: float, contact_scale: float, eps: float = 1e-6
+) -> dict[str, np.ndarray]:
+    """The DESIGN.md distances in float64: d_l (each edge weighted 1 + w_contact exp(-ref length / L /
+    contact_scale)), d_ed (1 - cos; 1 when an xy length < eps), d_cp, d_far."""
     fs = np.asarray(feat_sim, dtype=np.float64)
     fr = np.asarray(feat_ref, dtype=np.float64)
     ls = np.asarray(L_sim, dtype=np.float64)[:, None]
     lr = np.asarray(L_ref, dtype=np.float64)[:, None]
-    d_l = np.abs(np.linalg.norm(fs[..., :3], axis=-1) / ls - np.linalg.norm(fr[..., :3], axis=-1) / lr).sum(1)
+    ref_length = np.linalg.norm(fr[..., :3], axis=-1) / lr
+    emphasis = 1.0 + w_contact * np.exp(-ref_length / contact_scale)
+    d_l = (emphasis * np.abs(np.linalg.norm(fs[..., :3], axis=-1) / ls - ref_length)).sum(1)
     d_cp = np.abs(fs[..., 5] / ls - fr[..., 5] / lr).sum(1)
     s, r = fs[:, 0, :2], fr[:, 0, :2]
     ns, nr = np.linalg.norm(s, axis=1), np.linalg.norm(r, axis=1)

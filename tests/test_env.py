@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from buddy_warp import baselines, skeleton
+from buddy_warp import env as env_module
 from buddy_warp.clip import InteractionClip
 from buddy_warp.eig import EmbeddedGraph
 from buddy_warp.embodiments import correspond
@@ -219,7 +220,9 @@ def numpy_interaction_reward(env: InteractionEnv, frame: np.ndarray) -> tuple[np
         ref = env.eig.features[frame[w]].astype(np.float64)
         pa, pb = vertices[0][w, edges[:, 0]], vertices[1][w, edges[:, 1]]
         rel, mid_z = pb - pa, 0.5 * (pa[:, 2] + pb[:, 2])
-        d_l = np.sum(np.abs(np.linalg.norm(rel, axis=1) / L_sim - np.linalg.norm(ref[:, :3], axis=1) / L_ref))
+        ref_length = np.linalg.norm(ref[:, :3], axis=1) / L_ref
+        emphasis = 1.0 + wts.w_contact * np.exp(-ref_length / wts.contact_scale)
+        d_l = np.sum(emphasis * np.abs(np.linalg.norm(rel, axis=1) / L_sim - ref_length))
         s, r = rel[0, :2], ref[0, :2]
         d_ed = 1.0 - s @ r / (np.linalg.norm(s) * np.linalg.norm(r))
         d_cp = np.sum(np.abs(mid_z / L_sim - ref[:, 5] / L_ref))
@@ -507,3 +510,47 @@ def test_ik_trajectories_are_the_retargeted_coordinates_of_each_person():
         pelvis = clip.positions[:, a, skeleton.JOINT_INDEX["pelvis"], :2]
         scale = bodies[a].morphology_length / human_morphology_length(clip.positions[:, a])
         assert np.abs(traj[a][:, :2] - pelvis * scale).max() < 0.1
+
+
+def test_steps_and_resets_update_the_state_in_place_as_a_replayed_cuda_graph_needs(mixed_env):
+    # a captured step reads and writes the memory it was captured with: every state tensor the
+    # step touches must keep its storage through steps, resets of some worlds, resets of all and
+    # the episode stagger, here on the CPU where the same code runs uncaptured
+    env = mixed_env
+    names = ("start_frame", "episode_length", "steps", "frame", "target_q", "target_qd", "_noise", "_torque", "_sim_features")
+    env.reset()
+    storage = {n: getattr(env, n).data_ptr() for n in names}
+    views = {k: [t.data_ptr() for t in v] for k, v in env._views.items()}
+    env.stagger_episodes()
+    for _ in range(70):  # past the 1 s episodes: every world resets inside step at least once
+        env.step([torch.rand(env.num_worlds, n) * 2 - 1 for n in env.action_dims])
+    env.reset(torch.tensor([True, False]))
+    env.reset_to(3)
+    assert {n: getattr(env, n).data_ptr() for n in names} == storage
+    assert {k: [t.data_ptr() for t in v] for k, v in env._views.items()} == views  # decimation 2: no net swap
+    assert env.captured is False
+    with pytest.raises(BuddyError, match="CUDA-graph capture needs a CUDA device"):
+        InteractionEnv(("stretch", "stretch"), facing_pair_graph(), 1, "cpu", config=SHORT, capture=True)
+
+
+def test_a_random_start_leaves_an_episode_to_the_clip_end_when_episodes_outlast_the_clip():
+    config = EnvConfig(episode_seconds=60.0, first_frame_starts=0.0)
+    env = InteractionEnv(("stretch", "stretch"), facing_pair_graph(), 64, "cpu", seed=3, config=config)
+    env.reset()
+    last = env.num_frames - 1
+    start = env.start_frame.numpy()
+    tail = int(round(env_module.MIN_EPISODE_SECONDS * env.eig.fps))
+    assert start.min() >= 0 and start.max() < last - tail
+    assert len(np.unique(start)) > 32  # spread over the clip, not all at frame 0
+    # each episode runs to the clip's end: its length is the steps left until the last frame
+    expected = np.floor((last - start) / (env.eig.fps * env.policy_dt)).clip(1, env.episode_steps)
+    np.testing.assert_array_equal(env.episode_length.numpy(), expected)
+
+
+def test_the_configured_fraction_of_resets_starts_at_the_first_frame():
+    env = InteractionEnv(("stretch", "stretch"), facing_pair_graph(), 400, "cpu", seed=4, config=EnvConfig(first_frame_starts=0.25))
+    env.reset()
+    at_first = (env.start_frame == 0).float().mean().item()
+    assert 0.18 < at_first < 0.32  # 100 of 400 expected; binomial sd 0.022
+    with pytest.raises(BuddyError, match="first_frame_starts: must be <= 1"):
+        EnvConfig(first_frame_starts=1.5)

@@ -28,13 +28,15 @@ def _random_body_q(rng: np.random.Generator, bodies: int) -> np.ndarray:
     )
 
 
+@pytest.mark.parametrize("per_element", [False, True], ids=["per-vertex", "per-element"])
 @pytest.mark.parametrize("worlds, na, nb", [(1, 22, 22), (3, 5, 4), (7, 1, 6), (2, 22, 9)])
-def test_full_graph_features_match_the_float64_reference_and_fill_every_element(worlds, na, nb):
+def test_full_graph_features_match_the_float64_reference_and_fill_every_element(worlds, na, nb, per_element):
+    # both thread layouts (the CPU's default and the GPU's) on the CPU
     rng = np.random.default_rng(worlds * 100 + na * 10 + nb)
     pos_a = rng.normal(size=(worlds, na, 3)).astype(np.float32)
     pos_b = rng.normal(size=(worlds, nb, 3)).astype(np.float32)
     out = _poisoned((worlds, na * nb, 6))
-    got = full_graph_features(torch.from_numpy(pos_a), torch.from_numpy(pos_b), out=out)
+    got = full_graph_features(torch.from_numpy(pos_a), torch.from_numpy(pos_b), out=out, per_element=per_element)
     assert got is out
     ref.assert_close(got.numpy(), ref.full_graph(pos_a, pos_b))
 

@@ -21,8 +21,11 @@ from kernels.rewards import (
     torque_penalty,
 )
 
-WEIGHTS = RewardWeights(w_l=2.0, w_ed=1.5, w_cp=3.0, w_far=0.25)
+WEIGHTS = RewardWeights(w_l=2.0, w_ed=1.5, w_cp=3.0, w_far=0.25, w_contact=3.0, contact_scale=0.3)
 W_ARGS = (WEIGHTS.w_l, WEIGHTS.w_ed, WEIGHTS.w_cp, WEIGHTS.w_far)
+#: the contact emphasis of WEIGHTS, as keywords of interaction_reward and positionals of the reference
+CONTACT = {"w_contact": WEIGHTS.w_contact, "contact_scale": WEIGHTS.contact_scale}
+DEFAULT_CONTACT = (RewardWeights.w_contact, RewardWeights.contact_scale)
 
 
 def _poisoned_outputs(worlds: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -57,9 +60,9 @@ def test_interaction_reward_matches_the_float64_reference_and_fills_every_elemen
     L_sim = rng.uniform(0.5, 2.0, worlds).astype(np.float32)
     L_ref = rng.uniform(0.5, 2.0, worlds).astype(np.float32)
     out = _poisoned_outputs(worlds)
-    reward, terms = interaction_reward(*map(torch.from_numpy, (feat_sim, feat_ref, L_sim, L_ref)), *W_ARGS, out=out)
+    reward, terms = interaction_reward(*map(torch.from_numpy, (feat_sim, feat_ref, L_sim, L_ref)), *W_ARGS, out=out, **CONTACT)
     assert reward is out[0] and set(terms) == set(TERM_NAMES)
-    expected = ref.interaction_terms(feat_sim, feat_ref, L_sim, L_ref)
+    expected = ref.interaction_terms(feat_sim, feat_ref, L_sim, L_ref, *CONTACT.values())
     for name in TERM_NAMES:
         ref.assert_close(terms[name].numpy(), expected[name])
     ref.assert_close(out[1].numpy(), np.stack([expected[n] for n in TERM_NAMES], 1))
@@ -115,6 +118,21 @@ def test_a_vertical_root_edge_has_the_guarded_heading_distance_of_one():
     np.testing.assert_array_equal(terms["d_ed"].numpy(), [1.0, 1.0])
 
 
+def test_an_edge_that_is_a_contact_in_the_demonstration_weighs_more_than_a_long_one():
+    # the same absolute miss of 0.2 on a reference edge of length 0 (a contact) and of length 1.0
+    feat_ref = torch.zeros(2, 1, 6)
+    feat_ref[1, 0, 0] = 1.0
+    feat_sim = feat_ref.clone()
+    feat_sim[:, 0, 0] += 0.2
+    ones = torch.ones(2)
+    _, plain = interaction_reward(feat_sim, feat_ref, ones, ones, w_contact=0.0)
+    np.testing.assert_allclose(plain["d_l"].numpy(), [0.2, 0.2], rtol=1e-5)
+    _, emphasised = interaction_reward(feat_sim, feat_ref, ones, ones, w_contact=4.0, contact_scale=0.1)
+    np.testing.assert_allclose(emphasised["d_l"].numpy(), [0.2 * 5.0, 0.2 * (1.0 + 4.0 * math.exp(-10.0))], rtol=1e-5)
+    with pytest.raises(ValueError, match="contact_scale"):
+        interaction_reward(feat_sim, feat_ref, ones, ones, contact_scale=0.0)
+
+
 def test_default_weights_keep_the_far_term_weakest():
     w = RewardWeights()
     assert w.w_far < min(w.w_l, w.w_ed, w.w_cp)
@@ -141,7 +159,7 @@ def _fused_inputs(rng: np.random.Generator, worlds: int, k: int, frames: int):
 def _reference_fused(body_q, vertex_body, vertex_offset, ref_edges, ref_features, frame, L_sim, L_ref):
     frame = np.clip(frame, 0, ref_features.shape[0] - 1)
     feat_sim = ref.body_q_features(body_q, vertex_body, vertex_offset, ref_edges[frame])
-    terms = ref.interaction_terms(feat_sim, ref_features[frame], L_sim, L_ref)
+    terms = ref.interaction_terms(feat_sim, ref_features[frame], L_sim, L_ref, *CONTACT.values())
     return ref.interaction_reward(terms, *W_ARGS), np.stack([terms[n] for n in TERM_NAMES], 1)
 
 
@@ -157,7 +175,7 @@ def test_fused_reward_equals_the_unfused_composition_and_the_reference(worlds, k
     assert reward is out[0] and terms is out[1]
     frame_long = frame.long()
     feat_sim = embedded_graph_features_from_body_q(body_q, vertex_body, vertex_offset, ref_edges[frame_long])
-    unfused_reward, unfused_terms = interaction_reward(feat_sim, ref_features[frame_long], L_sim, L_ref, *W_ARGS)
+    unfused_reward, unfused_terms = interaction_reward(feat_sim, ref_features[frame_long], L_sim, L_ref, *W_ARGS, **CONTACT)
     np.testing.assert_allclose(reward.numpy(), unfused_reward.numpy(), rtol=1e-6, atol=1e-7)
     for c, name in enumerate(TERM_NAMES):
         np.testing.assert_allclose(terms[:, c].numpy(), unfused_terms[name].numpy(), rtol=1e-6, atol=1e-6)
@@ -200,7 +218,7 @@ def test_rewards_of_warp_arrays_are_warp_arrays():
     lengths = np.ones(3, np.float32)
     reward, named = interaction_reward(*(wp.array(a, device="cpu") for a in (feats, feats[::-1].copy(), lengths, lengths)))
     assert isinstance(reward, wp.array) and all(isinstance(named[n], wp.array) for n in TERM_NAMES)
-    expected = ref.interaction_terms(feats, feats[::-1], lengths, lengths)
+    expected = ref.interaction_terms(feats, feats[::-1], lengths, lengths, *DEFAULT_CONTACT)
     for name in TERM_NAMES:
         ref.assert_close(named[name].numpy(), expected[name])
 

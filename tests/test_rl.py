@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from buddy_warp.env import EnvConfig
 from buddy_warp.rl import (
     HierarchicalActorCritic,
     OnPolicyRunner,
@@ -258,7 +259,7 @@ def test_tiny_transfer_run_through_the_real_env_resumes_and_evaluates(tmp_path, 
     assert (out / "learning_curves.png").is_file()
     # the run records the env's configuration, and the evaluation rebuilt the env from it
     recorded = json.loads((out / "run.json").read_text())["env_config"]
-    assert recorded["episode_seconds"] == 5.0 and recorded["physics"] == "mujoco_c"
+    assert recorded["episode_seconds"] == EnvConfig().episode_seconds and recorded["physics"] == "mujoco_c"
 
 
 def test_pretrained_low_level_loads_into_the_transfer_hierarchy_and_the_encoder_stays_behind(tmp_path):

@@ -16,6 +16,7 @@ from buddy_warp.semantics import (
     agent_motion,
     aggregate,
     best_lag,
+    contact_height,
     demonstration_motion,
     graph_edges,
     interaction_measures,
@@ -98,7 +99,7 @@ def test_demonstration_motion_reads_size_heading_and_posture_of_the_demonstrator
 def test_a_pair_that_copies_the_demonstration_scores_perfectly(demo):
     m = measures(demo, demo)
     assert m["contact_recall"] == 1.0 and m["false_contact"] == 0.0
-    assert m["contact_fraction"] == pytest.approx(40 / T)
+    assert m["contact_fraction"] == pytest.approx(40 / T) and m["contact_height"] == pytest.approx(1.1)
     for key in ("distance_error_mean", "distance_error_max", "heading_error_max", "bearing_error_mean"):
         assert m[key] == pytest.approx(0.0, abs=1e-9), key
     assert m["lag_frames"] == 0 and m["correlation"] == pytest.approx(1.0) and m["concordance"] == pytest.approx(1.0)
@@ -110,6 +111,7 @@ def test_a_frozen_pair_never_touches(demo):
     frozen = np.broadcast_to(demo.vertices[:1], demo.vertices.shape)
     m = measures(demo, with_vertices(demo, frozen, heading=np.broadcast_to(demo.heading[:1], (T, 2))))
     assert m["contact_recall"] == 0.0 and m["contact_fraction"] == 0.0 and m["false_contact"] is None
+    assert m["contact_height"] is None
     assert m["swept_angle"] == 0.0 and m["correlation"] == 0.0 and m["concordance"] == pytest.approx(0.0, abs=1e-12)
 
 
@@ -139,6 +141,7 @@ def test_a_copy_at_another_size_scores_like_the_copy(demo):
     copy, scaled = measures(demo, demo), measures(demo, small)
     assert copy.keys() == scaled.keys()
     for key, value in copy.items():
+        value = value * s if key == "contact_height" else value  # the one measure in metres
         assert scaled[key] == (value if value is None or isinstance(value, bool) else pytest.approx(value, abs=1e-9)), key
 
 
@@ -150,6 +153,32 @@ def test_partial_contact_counts_missed_and_false_frames(demo, demo_positions):
     assert m["contact_recall"] == pytest.approx(20 / 40)
     assert m["false_contact"] == pytest.approx(10 / 30)
     assert m["contact_fraction"] == pytest.approx(30 / T)
+
+
+def test_contact_height_is_the_mean_height_of_the_closest_meeting_hands(demo, demo_positions):
+    agents = demo_positions.copy()
+    t = np.arange(T)
+    rise = 0.8 + 0.005 * (t - 40)  # the hands meet a little higher each frame
+    for f in t[HOLD]:
+        agents[f, 0, L_WRIST] = agents[f, 1, R_WRIST] + np.array([0.03, 0.0, 0.0])
+        agents[f, 0, L_WRIST, 2] = agents[f, 1, R_WRIST, 2] = rise[f]
+        if f < 50:  # the other two hands touch too, further apart and lower: the closest pair counts
+            agents[f, 0, R_WRIST] = agents[f, 1, L_WRIST] + np.array([0.0, 0.08, 0.0])
+            agents[f, 0, R_WRIST, 2] = agents[f, 1, L_WRIST, 2] = 0.3
+    valid = t < 70
+    # the reference: every pair of hands compared by hand, frame by frame
+    heights = []
+    for f in t[valid]:
+        pairs = [(np.linalg.norm(agents[f, 0, i] - agents[f, 1, j]), 0.5 * (agents[f, 0, i, 2] + agents[f, 1, j, 2]))
+                 for i in (L_WRIST, R_WRIST) for j in (L_WRIST, R_WRIST)]  # fmt: skip
+        d, z = min(pairs)
+        if d < 0.10 * demo.lengths.mean() / 0.95:  # the contact radius at the SMPL rest size of 0.95 m
+            heights.append(z)
+    assert len(heights) == 30
+    motion = with_vertices(demo, agents, valid=valid)
+    assert contact_height(motion) == pytest.approx(np.mean(heights))
+    assert measures(demo, motion)["contact_height"] == pytest.approx(np.mean(heights))
+    assert contact_height(motion, valid=t >= 90) is None  # they never meet there
 
 
 def test_root_distance_error_is_in_body_lengths(demo):

@@ -1,6 +1,7 @@
 """Learn a scene's embedded interaction graph, ship the built-in scenes' graphs, or run the paper's ablation.
 
     python -m train.embed --scene handshake --edges 4 --out runs/handshake [--rebuild]
+    python -m train.embed --demo A.bvh,B.bvh --out runs/mine     (one's own demonstration: scenes.demo)
     python -m train.embed ship [--rebuild]
     python -m train.embed evaluate --scene handshake --out runs/ablation [--quick] [--workers N]
     python -m train.embed report [--figure docs/embedding_heatmap.png]
@@ -33,15 +34,18 @@ from pathlib import Path
 from buddy_warp.atomic import write_text_atomic
 from buddy_warp.clip import InteractionClip, load_clip
 from buddy_warp.errors import BuddyError, report_errors
+from scenes.demo import add_demo_arguments, demo_from_args, demo_report
 
 # The model code (torch, Warp) is imported once the options and the clip are known to be good, so
 # a bad option or an unknown scene answers with one line and nothing else.
 
 
 def _common(p: argparse.ArgumentParser, out_default: str) -> None:
-    p.add_argument("--scene", default="handshake", help="scene name (python -m scenes list); default handshake")
+    source = p.add_mutually_exclusive_group()
+    source.add_argument("--scene", default="handshake", help="scene name (python -m scenes list); default handshake")
+    source.add_argument("--clip", type=Path, default=None, help="a clip .npz to use as it is instead of --scene")
+    add_demo_arguments(p, source)
     p.add_argument("--scene-seed", type=int, default=0, help="variant of the scene (default 0)")
-    p.add_argument("--clip", type=Path, default=None, help="a clip .npz to use instead of --scene")
     p.add_argument("--out", type=Path, default=Path(out_default), help=f"output folder (default {out_default})")
     p.add_argument("--mvae", type=Path, default=None, help="MVAE checkpoint (default: the library's, cached)")
     p.add_argument("--quick", action="store_true", help="small models and short training")
@@ -100,6 +104,10 @@ def build_report_parser() -> argparse.ArgumentParser:
 
 
 def _clip(args: argparse.Namespace) -> InteractionClip:
+    demo = demo_from_args(args)
+    if demo is not None:
+        print("\n".join(demo_report(demo)), file=sys.stderr)
+        return demo
     if args.clip is not None:
         return load_clip(args.clip)
     import scenes

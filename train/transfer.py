@@ -6,7 +6,9 @@ default pair with the centralized hierarchical policy for a CPU-sized default bu
 every iteration (``--resume`` continues a killed run with nothing lost), writes ``metrics.csv`` and
 TensorBoard scalars (``tensorboard/``), then the evaluation (``evaluation.json``, learning curves) and
 the exports (``export.usda``, ``export.rrd``). ``--eig FILE`` imitates a given graph (e.g. from
-``train.embed``) instead of the scene's. Data-parallel with ``torchrun --nproc_per_node=2 -m
+``train.embed``) instead of the scene's. ``--demo A.bvh,B.bvh`` (or ``clip.npz``, ``interhuman:DIR:ID``;
+``scenes.demo``) trains on one's own demonstration instead of a scene, its graph built once and
+cached by content; ``run.json`` records where it came from. Data-parallel with ``torchrun --nproc_per_node=2 -m
 train.transfer ...`` (gloo on CPU, NCCL on GPUs); rank 0 writes. The run folder's contract is
 ``buddy_warp.pipeline``'s.
 
@@ -37,8 +39,10 @@ from buddy_warp.mujoco_c import PHYSICS, resolve_physics
 from buddy_warp.rl import OnPolicyRunner, PolicyConfig, PPOConfig, RunnerConfig
 from buddy_warp.rl.runner import rank, world_size
 from buddy_warp.rl.shaping import ShapedInteractionReward
+from scenes.demo import DEMO_AGENTS, add_demo_arguments, demo_from_args, demo_report
 
-DEFAULT_WORLDS = 512
+#: parallel worlds per process by device: what fills this CPU's cores, and a GPU
+DEFAULT_WORLDS = {"cpu": 512, "cuda": 4096}
 # Without --minutes/--iterations the whole command (env build, training, evaluation, exports) aims
 # to finish in DEFAULT_TOTAL_MINUTES; training gets what the rest leaves.
 DEFAULT_TOTAL_MINUTES = 20.0
@@ -50,9 +54,13 @@ DEFAULT_SHAPING = 0.1
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m train.transfer", description=__doc__.splitlines()[0])
-    p.add_argument("--scene", default="circling", help="scene name (python -m scenes list)")
-    p.add_argument("--agents", default=None, help="two embodiments 'A,B' (default: the scene's pair)")
-    p.add_argument("--worlds", type=int, default=DEFAULT_WORLDS, help="parallel worlds per process")
+    source = p.add_mutually_exclusive_group()
+    source.add_argument("--scene", default="circling", help="scene name (python -m scenes list)")
+    add_demo_arguments(p, source)
+    p.add_argument("--agents", default=None, help="two embodiments 'A,B' (default: the scene's pair; "
+                   f"{','.join(DEMO_AGENTS)} for a --demo)")
+    p.add_argument("--worlds", type=int, default=None, help="parallel worlds per process (default "
+                   f"{DEFAULT_WORLDS['cpu']} on the CPU, {DEFAULT_WORLDS['cuda']} on CUDA)")
     budget = p.add_mutually_exclusive_group()
     budget.add_argument("--minutes", type=float, default=None, help="training minutes (default: what is left of "
                         f"{DEFAULT_TOTAL_MINUTES:g} min for the whole command after building, at least "
@@ -64,6 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--physics", default="auto", choices=PHYSICS,
                    help="mujoco_c: C MuJoCo's step on every core (CPU); mujoco_warp: its Warp kernels; "
                         "auto: mujoco_c on the CPU, mujoco_warp on cuda")
+    p.add_argument("--no-graph", action="store_true",
+                   help="on CUDA, launch the environment step kernel by kernel instead of replaying it as a CUDA graph")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--pretrained", default=None, help="pretrained low level(s), comma-separated "
                    "(default runs/pretrain-<agent>/low_level.pt where present)")
@@ -82,6 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def check_args(args: argparse.Namespace) -> None:
+    if args.worlds is None:
+        args.worlds = DEFAULT_WORLDS["cuda" if args.device.startswith("cuda") else "cpu"]
     if args.shaping < 0:
         raise BuddyError(f"--shaping {args.shaping}: must not be negative")
     pipeline.check_budget(args.worlds, args.minutes, args.iterations)
@@ -89,16 +101,15 @@ def check_args(args: argparse.Namespace) -> None:
         raise BuddyError(f"--eval-episodes {args.eval_episodes}: need at least one episode")
     pipeline.check_device(args.device)
     resolve_physics(args.physics, args.device)
-    if args.scene not in scenes.SCENE_NAMES:
+    if args.demo is None and args.scene not in scenes.SCENE_NAMES:
         raise BuddyError(f"--scene: unknown scene {args.scene!r}; known: {', '.join(scenes.SCENE_NAMES)}")
 
 
-def scene_graph(args: argparse.Namespace):
-    """(graph, where it came from): ``--eig FILE`` or the scene's (rank 0 first; the others then
-    read what it cached)."""
+def scene_graph(args: argparse.Namespace, clip):
+    """(graph, where it came from): ``--eig FILE`` or the graph of ``clip``, the scene's or the
+    demonstration's (rank 0 first; the others then read what it cached)."""
     if args.eig is not None:
-        return pipeline.given_eig(Path(args.eig), args.scene), f"file {args.eig}"
-    clip = scenes.generate(args.scene, 0)
+        return pipeline.given_eig(Path(args.eig), clip.scene), f"file {args.eig}"
 
     def build(progress: bool):
         return graph_for_clip(clip, edges=EIG_EDGES, rebuild=args.rebuild_eig and rank() == 0, progress=progress)
@@ -121,24 +132,29 @@ def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     configure_output(args.verbose)
     check_args(args)
-    agents = pipeline.parse_agents(args.agents, scenes.default_agents(args.scene))
-    folder = pipeline.RunFolder(Path(args.out or f"runs/{args.scene}-{agents[0]}-{agents[1]}"))
+    demo = demo_from_args(args)
+    clip = demo if demo is not None else scenes.generate(args.scene, 0)
+    scene = clip.scene
+    agents = pipeline.parse_agents(args.agents, DEMO_AGENTS if demo is not None else scenes.default_agents(scene))
+    folder = pipeline.RunFolder(Path(args.out or f"runs/{scene}-{agents[0]}-{agents[1]}"))
     resuming = args.resume and folder.checkpoint_path.is_file()
     if folder.checkpoint_path.is_file() and not args.resume:
         raise BuddyError(f"{folder.path}: already holds a run; pass --resume to continue it or choose another --out")
-    previous = pipeline.resumed_run(folder, args.scene, agents) if resuming else None
+    previous = pipeline.resumed_run(folder, scene, agents) if resuming else None
     physics = resolve_physics(args.physics, args.device)
     torch.set_num_threads(pipeline.torch_threads(physics))
     device = pipeline.init_distributed(args.device)
     torch.manual_seed(args.seed)  # the same initial parameters on every rank (rank 0's are broadcast anyway)
     seed = args.seed + 1000 * rank()
 
-    eig, eig_origin = scene_graph(args)
+    if demo is not None and rank() == 0:
+        print("\n".join(demo_report(demo)), file=sys.stderr)
+    eig, eig_origin = scene_graph(args, clip)
     if previous is not None:
         env_config, policy_config = folder.env_config(previous), folder.policy_config(previous)
     else:
         env_config, policy_config = replace(EnvConfig(), physics=physics), PolicyConfig()
-    env = pipeline.make_env(agents, eig, args.worlds, device, seed, env_config)
+    env = pipeline.make_env(agents, eig, args.worlds, device, seed, env_config, capture=False if args.no_graph else None)
     if args.shaping > 0:
         env = ShapedInteractionReward(env, args.shaping)
     policy = pipeline.make_policy(env, agents, policy_config)
@@ -152,9 +168,10 @@ def main(argv: list[str] | None = None) -> None:
             device,
         )
     info = pipeline.run_info(
-        args.scene, agents, eig_origin, env_config, policy_config, PPOConfig(),
+        scene, agents, eig_origin, env_config, policy_config, PPOConfig(),
         worlds_per_process=args.worlds, processes=world_size(), seed=args.seed, device=args.device,
         physics=env.physics, budget={"iterations": iterations, "minutes": minutes}, shaping=args.shaping,
+        **({"demo": demo.meta["demo"]} if demo is not None else {}),
     )  # fmt: skip
     runner = OnPolicyRunner(
         env, policy, PPOConfig(), RunnerConfig(iterations=iterations, minutes=minutes, seed=seed, extra=info),
@@ -174,7 +191,7 @@ def main(argv: list[str] | None = None) -> None:
                 print(line, file=sys.stderr)
     if rank() == 0:
         folder.write(info, eig)
-        print(f"training {agents[0]} + {agents[1]} on {args.scene} (EIG: {eig_origin}; {env.num_worlds} worlds x "
+        print(f"training {agents[0]} + {agents[1]} on {scene} (EIG: {eig_origin}; {env.num_worlds} worlds x "
               f"{world_size()} process(es)) into {folder.path}", file=sys.stderr)
     runner.learn(progress=not args.no_progress)
     pipeline.finish_distributed()
