@@ -44,14 +44,17 @@ def physics_only_seconds(env, warmup: int, steps: int) -> float:
 
     import warp as wp
 
+    from buddy_warp.capture import is_cuda
+
+    sim_steps = 2 * ((env.decimation + 1) // 2)  # even: the captured graph ends in its buffers
+
     def simulate() -> None:
-        for _ in range(2 * ((env.decimation + 1) // 2)):  # even: the captured graph ends in its buffers
+        for _ in range(sim_steps):
             env.solver.step(env.state_0, env.state_1, env.control, None, env.sim_dt)
             env.state_0, env.state_1 = env.state_1, env.state_0
 
-    sim_steps = 2 * ((env.decimation + 1) // 2)
     graph = None
-    if str(env.device).startswith("cuda"):
+    if is_cuda(env.device):
         simulate()
         with wp.ScopedCapture(device=env.device) as capture:
             simulate()
