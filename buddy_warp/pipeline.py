@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, MutableMapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -33,7 +33,7 @@ from buddy_warp.errors import BuddyError
 from buddy_warp.mujoco_c import default_threads
 from buddy_warp.rl import HierarchicalActorCritic, PolicyConfig
 from buddy_warp.rl.imitation import proprioceptive_dims
-from buddy_warp.rl.runner import CHECKPOINT_NAME
+from buddy_warp.rl.runner import CHECKPOINT_NAME, rank
 from buddy_warp.skeleton import JOINT_INDEX
 
 RUN_NAME = "run.json"
@@ -132,13 +132,16 @@ def default_pretrained_path(agent: str) -> Path:
     return Path("runs") / f"pretrain-{agent}" / PRETRAINED_NAME
 
 
-def pretrained_paths(files: list[Path] | None, agents: tuple[str, str]) -> dict[str, Path]:
-    """Morphology -> pretrained low-level file: the given ``files`` (each names its morphology), or
-    the default path of each agent's."""
-    if not files:
+def pretrained_paths(spec: str | None, agents: tuple[str, str]) -> dict[str, Path]:
+    """Morphology -> pretrained low-level file, from ``--pretrained``: None, the default path of
+    each agent's (used where it exists); ``"none"``, no file (every low level from scratch); else
+    comma-separated files, each naming its morphology (a missing one is a BuddyError)."""
+    if not spec:
         return {name: default_pretrained_path(name) for name in set(agents)}
+    if spec.strip().lower() == "none":
+        return {}
     paths = {}
-    for path in files:
+    for path in (Path(p.strip()) for p in spec.split(",")):
         if not path.is_file():
             raise BuddyError(f"--pretrained {path}: no such file")
         paths[torch.load(path, map_location="cpu", weights_only=False)["agent"]] = path
@@ -151,7 +154,10 @@ def load_pretrained_low_levels(policy: HierarchicalActorCritic, paths: dict[str,
     lines = []
     for name, low in policy.low_level.items():
         path = paths.get(name)
-        if path is None or not path.is_file():
+        if path is None:
+            lines.append(f"{name}: low level trained from scratch (--pretrained none)")
+            continue
+        if not path.is_file():
             lines.append(f"{name}: no pretrained low level ({path}); training it from scratch")
             continue
         state = torch.load(path, map_location="cpu", weights_only=False)
@@ -162,20 +168,58 @@ def load_pretrained_low_levels(policy: HierarchicalActorCritic, paths: dict[str,
     return lines
 
 
+def distributed_backend(device: str) -> str:
+    """The process group's backend for ranks on ``device``: NCCL between GPUs, gloo between CPUs."""
+    return "nccl" if device.startswith("cuda") else "gloo"
+
+
+def rank_device(device: str, local_rank: int, cuda_devices: int) -> str:
+    """The device of the rank ``local_rank`` of its host, which has ``cuda_devices`` GPUs: one GPU per
+    rank (``cuda:<local_rank>``) on CUDA, ``device`` itself on the CPU; a BuddyError where the
+    host has no GPU for this rank."""
+    if not device.startswith("cuda"):
+        return device
+    if local_rank >= cuda_devices:
+        raise BuddyError(
+            f"--device {device}: local rank {local_rank} has no GPU, this host has {cuda_devices} CUDA device(s); "
+            f"launch at most {cuda_devices} process(es) per node"
+        )
+    return f"cuda:{local_rank}"
+
+
+def backend_environment(backend: str, environ: MutableMapping[str, str]) -> None:
+    """Set in ``environ`` what ``backend`` must read before the process group starts."""
+    if backend == "nccl":
+        # NVLink multicast (NVLS) makes NCCL reserve multicast memory through the host's NVSwitch
+        # fabric; where that fails or is left behind by a killed job, the GPUs can drop out of
+        # service for every user of a shared host. The data-parallel all-reduces (one flat gradient
+        # per minibatch) need no multicast, so it is always off, whatever the launching shell says.
+        environ["NCCL_NVLS_ENABLE"] = "0"
+
+
 def init_distributed(device: str) -> str:
-    """Join the torchrun process group when launched by torchrun (gloo on CPUs, NCCL on GPUs);
-    returns this rank's device."""
+    """Join the torchrun process group when launched by torchrun (gloo on CPUs, NCCL on GPUs, one
+    GPU per local rank); returns this rank's device."""
     if int(os.environ.get("WORLD_SIZE", "1")) <= 1:
         return device
     import torch.distributed as dist
 
-    backend = "nccl" if device.startswith("cuda") else "gloo"
+    backend = distributed_backend(device)
+    local_device = rank_device(device, int(os.environ.get("LOCAL_RANK", "0")), torch.cuda.device_count())
+    backend_environment(backend, os.environ)
+    if local_device.startswith("cuda"):
+        torch.cuda.set_device(local_device)  # before the group starts, so NCCL binds this rank's GPU
     dist.init_process_group(backend=backend)
-    if device.startswith("cuda"):
-        local = int(os.environ.get("LOCAL_RANK", "0"))
-        torch.cuda.set_device(local)
-        return f"cuda:{local}"
-    return device
+    return local_device
+
+
+def seed_this_rank(seed: int) -> int:
+    """This rank's seed, ``seed + 1000 * rank``, also seeding torch's global generator with it: the
+    policy samples its exploration noise from that generator, and ranks that drew the same noise
+    would explore as copies (rank 0's initial parameters are broadcast, so they need no common seed)."""
+    seed = seed + 1000 * rank()
+    torch.manual_seed(seed)
+    return seed
 
 
 @dataclass(frozen=True)

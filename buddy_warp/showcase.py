@@ -58,6 +58,8 @@ DEFAULT_DOCS = Path("docs")
 REPORT_MD = "showcase.md"
 REPORT_JSON = "showcase.json"
 SPARRING_PNG = "showcase_sparring_arm.png"
+#: the entries' filmstrips (five frames of each video), under ``docs``
+STILLS = "showcase"
 ROBOTS = frozenset({"go2ar", "stretch"})
 #: the handshake pairs whose meeting heights the paper orders, lowest first
 HANDSHAKE_ORDER: tuple[tuple[str, str], ...] = (("go2ar", "go2ar"), ("go2ar", "stretch"), ("stretch", "stretch"))
@@ -403,6 +405,24 @@ def _link(folder: Path, docs: Path) -> str | None:
     return None
 
 
+def _still(entry: Entry, folder: Path, docs: Path) -> tuple[str | None, str | None]:
+    """The entry's filmstrip under ``docs/showcase/`` (made from its video when missing or older
+    than it), relative to ``docs``, or None and why not. The video itself stays in the run folder,
+    too large for the repository; the still is what the report shows."""
+    from buddy_warp.export.video import filmstrip
+
+    video = folder / "video.mp4"
+    if not video.is_file():
+        return None, "no video"
+    still = docs / STILLS / f"{entry.name}.png"
+    if not still.is_file() or still.stat().st_mtime < video.stat().st_mtime:
+        try:
+            filmstrip(video, still)
+        except BuddyError as exc:
+            return None, str(exc)
+    return os.path.relpath(still, docs), None
+
+
 def _figures(measures: dict[str, Any]) -> dict[str, Any]:
     keys = ("contact_recall", "contact_fraction", "contact_height", "distance_error_mean", "swept_angle", "lag_s", "fell")
     return {k: measures.get(k) for k in keys}
@@ -423,7 +443,10 @@ def entry_summary(entry: Entry, folder: Path, docs: Path) -> dict[str, Any]:
     episodes = int(report.get("episodes", 16))
     fall_fraction = float(report["fall_fraction"]["policy"])
     targets = entry_targets(entry, report)
+    still, still_missing = _still(entry, folder, docs)
     row.update(
+        still=still,
+        still_missing=still_missing,
         training_minutes=float(report["training_s"]) / 60.0,
         iteration=int(report["iteration"]),
         r_ic={k: r_ic[k] for k in ("policy", "ik_retarget", "zero_action")},
@@ -502,6 +525,15 @@ def report_markdown(summary: dict[str, Any]) -> str:
         "|" + " --- |" * len(head),
     ]
     lines += [_table_row(row) for row in summary["entries"]]
+    done = [row for row in summary["entries"] if row["state"] == DONE]
+    if done:
+        lines += ["", "## What the pairs do", "",
+                  "Five frames of each entry's video, evenly spaced over the whole clip (first and last",
+                  "included): the agents solid, the demonstrators ghosted, the graph's edges drawn.", ""]  # fmt: skip
+        for row in done:
+            still = f"![{row['entry']}]({row['still']})" if row["still"] else f"no still: {row['still_missing']}"
+            lines += [f"**{row['entry']}**", "", still, ""]
+        lines.pop()
     hs = summary["handshake"]
     lines += ["", "## Handshake height: does the pair adapt it to its bodies?", "",
               "Mean height (m) of the midpoint of the two hands where they meet, over the whole clip.", "",

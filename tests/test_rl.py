@@ -3,11 +3,14 @@ the hierarchy shares low levels by morphology, checkpoints round-trip, the trans
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
 
 from buddy_warp.env import EnvConfig
+from buddy_warp.errors import BuddyError
 from buddy_warp.rl import (
     HierarchicalActorCritic,
     OnPolicyRunner,
@@ -280,3 +283,22 @@ def test_pretrained_low_level_loads_into_the_transfer_hierarchy_and_the_encoder_
     for key, value in pretrained.low.state_dict().items():
         assert torch.equal(transfer.low_level["stretch"].state_dict()[key], value), key
     assert transfer.low_level["stretch"].obs_normalizer.count.item() == 80
+
+
+def test_pretrained_none_trains_every_low_level_from_scratch_and_a_missing_file_is_one_clear_error(tmp_path):
+    from buddy_warp.pipeline import load_pretrained_low_levels, pretrained_paths
+    from buddy_warp.rl.modules import PrivilegedImitationPolicy
+    from train.pretrain import save_low_level
+
+    assert pretrained_paths(None, ("stretch", "go2ar")) == {
+        "stretch": Path("runs/pretrain-stretch/low_level.pt"), "go2ar": Path("runs/pretrain-go2ar/low_level.pt")}  # fmt: skip
+    assert pretrained_paths("none", ("stretch", "go2ar")) == {}
+    transfer = HierarchicalActorCritic(("stretch", "stretch"), (60, 60), (6, 6), 120, low_level_obs_dims=(25, 25))
+    before = {k: v.clone() for k, v in transfer.low_level["stretch"].state_dict().items()}
+    assert load_pretrained_low_levels(transfer, {}) == ["stretch: low level trained from scratch (--pretrained none)"]
+    for key, value in transfer.low_level["stretch"].state_dict().items():
+        assert torch.equal(value, before[key]), key
+    save_low_level(tmp_path / "s.pt", PrivilegedImitationPolicy("stretch", 2, 25, 9, 6, 68), "stretch", iteration=1, tracking=0.0)
+    assert pretrained_paths(f"{tmp_path / 's.pt'}", ("stretch", "stretch")) == {"stretch": tmp_path / "s.pt"}
+    with pytest.raises(BuddyError, match=f"--pretrained {tmp_path / 'gone.pt'}: no such file"):
+        pretrained_paths(str(tmp_path / "gone.pt"), ("stretch", "stretch"))

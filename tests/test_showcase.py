@@ -13,9 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from PIL import Image
 
 from buddy_warp import showcase
 from buddy_warp.errors import BuddyError
+from buddy_warp.export.video import write_mp4
 from buddy_warp.showcase import (
     DONE,
     ENTRIES,
@@ -202,10 +204,12 @@ def test_the_report_holds_each_runs_numbers_and_the_targets_checked_from_them(tm
     humans = Entry("handshake", ("humanoid", "child"))
     # circling, Stretch pair: 3x zero, 3x IK, 1 fall in 16, contact 0.6 > 0.2, swept -7 vs -6 (17% off)
     fake_run(out / CIRCLING.name, CIRCLING, 80, 1200.0, evaluation=evaluation(80, fall_fraction=1 / 16))
-    (out / CIRCLING.name / "video.mp4").write_bytes(b"")
+    grey = [np.full((36, 64, 3), 40 * k, dtype=np.uint8) for k in range(6)]
+    write_mp4(out / CIRCLING.name / "video.mp4", iter(grey), 30.0)
     # go2ar handshake: 2.4x zero but 1.2x IK, 2 falls, contact no better than IK
     fake_run(out / go2ar.name, go2ar, 80, 1200.0, evaluation=evaluation(
         80, r_ic=(0.12, 0.1, 0.05), fall_fraction=2 / 16, contact=(0.2, 0.2), training_s=900.0))  # fmt: skip
+    (out / go2ar.name / "video.mp4").write_bytes(b"")  # a video cut short: no still, the report still written
     # humanoid+child: no falls, 1.6x zero, the hands never meet
     fake_run(out / humans.name, humans, 80, 1200.0, evaluation=evaluation(80, r_ic=(0.16, 0.2, 0.1), contact=(0.0, 0.0)))
     write_report(ENTRIES, out, docs)
@@ -239,6 +243,14 @@ def test_the_report_holds_each_runs_numbers_and_the_targets_checked_from_them(tm
     assert circling["video"] == "[video](../out/circling-stretch-stretch/video.mp4)"
     assert circling["targets missed"] == "-"
     assert lines["dancing:go2ar,go2ar"].startswith("| dancing:go2ar,go2ar | not run |")
+    # the stills: the circling video's five frames, none for the broken video or the run without one
+    assert f"![{CIRCLING.label}](showcase/{CIRCLING.name}.png)" in md
+    with Image.open(docs / "showcase" / f"{CIRCLING.name}.png") as still:
+        assert still.size == (5 * 240, 135)
+    assert rows[go2ar.label]["still"] is None and "not a readable video" in rows[go2ar.label]["still_missing"]
+    assert f"**{go2ar.label}**\n\nno still: " in md
+    assert rows[humans.label]["still_missing"] == "no video"
+    assert sorted(p.name for p in (docs / "showcase").iterdir()) == [f"{CIRCLING.name}.png"]
 
 
 @pytest.mark.parametrize(

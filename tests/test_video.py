@@ -24,7 +24,7 @@ pytest.importorskip("newton")
 imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
 from PIL import Image  # noqa: E402
 
-from buddy_warp.export.video import GIF_FPS, VideoRenderer, follow_camera, write_video  # noqa: E402
+from buddy_warp.export.video import GIF_FPS, VideoRenderer, filmstrip, follow_camera, write_mp4, write_video  # noqa: E402
 
 FRAMES = 6
 FPS = 30.0
@@ -172,3 +172,24 @@ def test_a_video_path_with_another_suffix_is_one_clear_error(tmp_path, scene, ca
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"error: --video {tmp_path / 'clip.avi'}: expected a file ending in .mp4 or .gif"]
     assert not list(Path(tmp_path).iterdir())
+
+
+def test_a_filmstrip_holds_evenly_spaced_frames_first_and_last_side_by_side(tmp_path):
+    grey = [20 * k for k in range(11)]  # frame k is a flat grey of level 20 k
+    video = tmp_path / "grey.mp4"
+    write_mp4(video, (np.full((32, 64, 3), g, dtype=np.uint8) for g in grey), FPS)
+    still = filmstrip(video, tmp_path / "docs" / "strip.png", count=3, width=32)
+    with Image.open(still) as image:
+        assert image.size == (3 * 32, 16)
+        tiles = np.asarray(image.convert("RGB")).astype(float).reshape(16, 3, 32, 3)
+    levels = tiles.mean(axis=(0, 2, 3))
+    np.testing.assert_allclose(levels, [grey[0], grey[5], grey[10]], atol=4)  # H.264 is lossy
+    assert [p.name for p in still.parent.iterdir()] == ["strip.png"]
+
+
+def test_a_filmstrip_of_a_file_that_is_no_video_is_one_clear_error(tmp_path):
+    bad = tmp_path / "video.mp4"
+    bad.write_bytes(b"not a video")
+    with pytest.raises(BuddyError, match=f"{bad}: not a readable video"):
+        filmstrip(bad, tmp_path / "strip.png")
+    assert not (tmp_path / "strip.png").exists()

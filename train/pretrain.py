@@ -1,11 +1,13 @@
-"""Low-level pretraining of one body: imitate its motion library through a privileged encoder.
+"""Low-level pretraining of one body: the motor skills of its motion library, through a privileged encoder.
 
-``python -m train.pretrain --agent stretch`` retargets the scene library (one clip per scene, joined
-end to end) to the body by IK, then trains, with PPO in a world of two copies of the body (each
-tracking one person), the body's ``LowLevelPolicy`` under a privileged encoder that sees the future
-reference joint targets. The encoder is discarded: ``OUT/low_level.pt`` holds the low level alone
-(parameters, action std, observation statistics), which ``train.transfer`` loads and fine-tunes.
-Short by default (a few minutes); checkpoints every iteration, ``--resume`` continues.
+``python -m train.pretrain --agent go2ar`` trains, with PPO in a world of two copies of the body
+(each following one person of the scene library: one clip per scene, joined end to end), the
+body's ``LowLevelPolicy`` under a privileged encoder that sees the task's command. ``--task
+commands`` (the default, ``buddy_warp.rl.commands``): the root velocity, turning rate and hand
+targets of the retargeted demonstrations, randomised per episode; ``--task imitation``
+(``buddy_warp.rl.imitation``): the IK-retargeted joint trajectories. The encoder is discarded:
+``OUT/low_level.pt`` holds the low level alone (parameters, action std, observation statistics),
+which ``train.transfer`` loads and fine-tunes. Checkpoints every iteration, ``--resume`` continues.
 """
 
 from __future__ import annotations
@@ -27,26 +29,27 @@ from buddy_warp.errors import BuddyError, report_errors
 from buddy_warp.mujoco_c import resolve_physics
 from buddy_warp.retarget import ik_retarget
 from buddy_warp.rl import OnPolicyRunner, PPOConfig, RunnerConfig
+from buddy_warp.rl.commands import CommandTrackingTask
 from buddy_warp.rl.imitation import MotionImitationTask
 from buddy_warp.rl.modules import PrivilegedImitationPolicy
 from buddy_warp.rl.runner import CHECKPOINT_NAME
 
 DEFAULT_WORLDS = 32
 DEFAULT_MINUTES = 3.0
+TASKS = ("commands", "imitation")
 
 
-def library_clip(scene_names: list[str]) -> InteractionClip:
-    """One clip per scene (seed 0) joined end to end: the body's motion library.
+def library_clip(clips: list[InteractionClip]) -> InteractionClip:
+    """The scenes' clips joined end to end: the body's motion library.
 
     Episodes that cross a junction see the reference jump once; they are a small share of the data.
     """
-    clips = [scenes.generate(name, 0) for name in scene_names]
     return InteractionClip(
         positions=np.concatenate([c.positions for c in clips]),
         fps=clips[0].fps,
         scene="library",
-        meta={"scenes": list(scene_names)},
-        source=f"scene library ({', '.join(scene_names)})",
+        meta={"scenes": [c.scene for c in clips]},
+        source=f"scene library ({', '.join(c.scene for c in clips)})",
     )
 
 
@@ -68,6 +71,9 @@ def save_low_level(path: Path, policy: PrivilegedImitationPolicy, agent: str, it
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m train.pretrain", description=__doc__.splitlines()[0])
     p.add_argument("--agent", required=True, help="embodiment name")
+    p.add_argument("--task", choices=TASKS, default="commands",
+                   help="commands: follow the demonstrations' root velocity, turning rate and hand targets "
+                        "(default); imitation: track the IK-retargeted joint trajectories")
     p.add_argument("--scenes", default=None, help="comma-separated scenes of the motion library (default all)")
     p.add_argument("--worlds", type=int, default=DEFAULT_WORLDS)
     budget = p.add_mutually_exclusive_group()
@@ -101,12 +107,17 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(pipeline.torch_threads(resolve_physics("auto", args.device)))
     torch.manual_seed(args.seed)
 
-    clip = library_clip(scene_names)
-    print(f"retargeting {clip.num_frames} library frames to {args.agent} by IK", file=sys.stderr)
-    reference = torch.as_tensor(np.stack([ik_retarget(clip, person, args.agent) for person in range(2)]))
-    # the env needs a graph for its own bookkeeping; pretraining rewards tracking, not the graph
+    clips = [scenes.generate(name, 0) for name in scene_names]
+    clip = library_clip(clips)
+    # the env needs a graph for its own bookkeeping; pretraining rewards its task, not the graph
     env = pipeline.make_env((args.agent, args.agent), pipeline.placeholder_graph(clip), args.worlds, args.device, args.seed)
-    task = MotionImitationTask(env, reference)
+    if args.task == "commands":
+        print(f"commands from {clip.num_frames} library frames retargeted to {args.agent}", file=sys.stderr)
+        task = CommandTrackingTask(env, clips, seed=args.seed)
+    else:
+        print(f"retargeting {clip.num_frames} library frames to {args.agent} by IK", file=sys.stderr)
+        reference = torch.as_tensor(np.stack([ik_retarget(clip, person, args.agent) for person in range(2)]))
+        task = MotionImitationTask(env, reference)
     policy = PrivilegedImitationPolicy(
         args.agent, 2, task.proprio_dim, task.reference_dim, env.action_dims[0], task.critic_obs_dim
     )
@@ -114,7 +125,7 @@ def main(argv: list[str] | None = None) -> None:
     runner = OnPolicyRunner(
         task, policy, PPOConfig(),
         RunnerConfig(iterations=args.iterations, minutes=None if args.iterations is not None else minutes, seed=args.seed,
-                     extra={"agent": args.agent, "scenes": scene_names, "worlds": args.worlds}),
+                     extra={"agent": args.agent, "task": args.task, "scenes": scene_names, "worlds": args.worlds}),
         out_dir=out, device=args.device,
     )
     if args.resume and checkpoint.is_file():

@@ -75,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-graph", action="store_true",
                    help="on CUDA, launch the environment step kernel by kernel instead of replaying it as a CUDA graph")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--pretrained", default=None, help="pretrained low level(s), comma-separated "
+    p.add_argument("--pretrained", default=None, help="pretrained low level(s), comma-separated, or none "
                    "(default runs/pretrain-<agent>/low_level.pt where present)")
     p.add_argument("--shaping", type=float, default=DEFAULT_SHAPING,
                    help="weight of the training-only dense shaping of r_ic (buddy_warp.rl.shaping; 0: off)")
@@ -144,8 +144,7 @@ def main(argv: list[str] | None = None) -> None:
     physics = resolve_physics(args.physics, args.device)
     torch.set_num_threads(pipeline.torch_threads(physics))
     device = pipeline.init_distributed(args.device)
-    torch.manual_seed(args.seed)  # the same initial parameters on every rank (rank 0's are broadcast anyway)
-    seed = args.seed + 1000 * rank()
+    seed = pipeline.seed_this_rank(args.seed)
 
     if demo is not None and rank() == 0:
         print("\n".join(demo_report(demo)), file=sys.stderr)
@@ -180,12 +179,12 @@ def main(argv: list[str] | None = None) -> None:
     if resuming:
         runner.load(folder.checkpoint_path)
         info["low_level"] = previous.get("low_level", [])
-        print(f"resuming {folder.path} at iteration {runner.iteration}", file=sys.stderr)
+        if rank() == 0:
+            print(f"resuming {folder.path} at iteration {runner.iteration}", file=sys.stderr)
     else:
         if args.resume:
             print(f"note: {folder.path} holds no checkpoint; starting a new run", file=sys.stderr)
-        files = [Path(p) for p in args.pretrained.split(",")] if args.pretrained else None
-        info["low_level"] = pipeline.load_pretrained_low_levels(policy, pipeline.pretrained_paths(files, agents))
+        info["low_level"] = pipeline.load_pretrained_low_levels(policy, pipeline.pretrained_paths(args.pretrained, agents))
         if rank() == 0:
             for line in info["low_level"]:
                 print(line, file=sys.stderr)

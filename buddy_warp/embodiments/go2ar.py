@@ -7,11 +7,13 @@ from __future__ import annotations
 from buddy_warp.embodiments.embodiment import Embodiment, EndEffector, GraphVertex
 from buddy_warp.embodiments.mjcf import ASSET_DIR
 
+LEGS = ("FL", "FR", "RL", "RR")
+
 
 def go2ar() -> Embodiment:
     """The Go2Ar, its graph vertices on the trunk, the legs' joints and feet, and the arm."""
     legs = []
-    for leg in ("FL", "FR", "RL", "RR"):
+    for leg in LEGS:
         legs += [
             GraphVertex(f"{leg}_hip", f"{leg}_hip", (0.0, 0.0, 0.0), "trunk"),
             GraphVertex(f"{leg}_thigh", f"{leg}_thigh", (0.0, 0.0, 0.0), f"{leg}_hip"),
@@ -43,7 +45,10 @@ def go2ar() -> Embodiment:
         ),
         fall_height=0.15,
         nominal_mass=18.3,
-        action_scale={"default": 0.8},
+        # Legs: 0.3 rad of target excursion at full action. Stiff leg drives under the policy's
+        # initial exploration noise at a wider scale tip the body over within a few seconds in most
+        # episodes, before it has learned anything; the arm keeps its reach.
+        action_scale={**{f"{leg}_{j}": 0.3 for leg in LEGS for j in ("hip", "thigh", "calf")}, "default": 0.8},
         mjcf=(ASSET_DIR / "go2ar.xml").read_text,
         contact_capacity=48,
         constraint_capacity=160,

@@ -58,6 +58,8 @@ SMOOTH_SECONDS = 1.0  # window of the camera target's moving average
 SKY_RGB = (196, 212, 230)
 GROUND_RGB = (0.62, 0.62, 0.60)
 GRID_STEP = 0.5  # metres between the floor's grid lines
+FILMSTRIP_FRAMES = 5
+FILMSTRIP_WIDTH = 240  # px per frame of a filmstrip
 GRID_LINE = 0.012  # metres: half width of a grid line near the camera
 GRID_DARKEN = 0.28  # fraction of the floor's brightness a grid line takes away
 GRID_FADE = 25.0  # metres of ray length over which the grid fades out, against moire
@@ -359,6 +361,37 @@ def write_gif(path: Path, frames: Iterator[np.ndarray], fps: float) -> None:
     (flat shading compresses best undithered)."""
     images = [Image.fromarray(f).quantize(colors=128, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE) for f in frames]
     images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=round(1000.0 / fps), loop=0, optimize=True)
+
+
+def filmstrip(video: str | os.PathLike, path: str | os.PathLike, count: int = FILMSTRIP_FRAMES, width: int = FILMSTRIP_WIDTH) -> Path:
+    """``count`` evenly spaced frames of ``video`` (an .mp4), first and last included, each scaled
+    to ``width`` pixels and set side by side in one PNG at ``path`` (atomically): the still a
+    report shows where a video cannot be embedded. Decoded by imageio-ffmpeg's own ffmpeg, the
+    frames streamed so a long video is never held whole. Returns ``path``."""
+    import imageio_ffmpeg
+
+    video, path = Path(video), Path(path)
+    if count < 1 or width < 16:
+        raise BuddyError(f"filmstrip: count {count} and width {width} must be >= 1 and >= 16")
+    try:
+        total = imageio_ffmpeg.count_frames_and_secs(str(video))[0]
+        reader = imageio_ffmpeg.read_frames(str(video))
+        w, h = next(reader)["size"]
+    except (OSError, RuntimeError, StopIteration, KeyError) as exc:
+        raise BuddyError(f"{video}: not a readable video ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
+    if total < 1:
+        raise BuddyError(f"{video}: a video without frames")
+    wanted = {int(round(i)): k for k, i in enumerate(np.linspace(0, total - 1, count))}
+    height = max(1, round(h * width / w))
+    strip = Image.new("RGB", (width * len(wanted), height), SKY_RGB)
+    for index, raw in enumerate(reader):
+        if index in wanted:
+            frame = Image.frombytes("RGB", (w, h), raw).resize((width, height), Image.Resampling.LANCZOS)
+            strip.paste(frame, (wanted[index] * width, 0))
+    reader.close()
+    with atomic_path(path) as tmp:
+        strip.save(tmp, format="PNG", optimize=True)
+    return path
 
 
 def shorten(text: str, length: int) -> str:

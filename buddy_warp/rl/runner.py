@@ -255,15 +255,16 @@ class OnPolicyRunner:
                 self.iteration += 1
                 self.total_steps += steps
                 self.elapsed_s += iteration_s
-                merged = {k: all_reduce_mean(torch.tensor(v, dtype=torch.float64, device=self.device)).item() for k, v in rollout_stats.items()}
+                # every rank's rollout and update statistics, averaged in one message
+                stats = {**rollout_stats, **update_stats}
+                merged = all_reduce_mean(torch.tensor(list(stats.values()), dtype=torch.float64, device=self.device))
                 row = {
                     "iteration": self.iteration,
                     "total_steps": self.total_steps,
                     "elapsed_s": round(self.elapsed_s, 3),
                     "steps_per_s": steps / iteration_s,
                     "rollout_s": rollout_s,
-                    **merged,
-                    **update_stats,
+                    **dict(zip(stats, merged.tolist())),
                 }
                 self.history.append(row)
                 self.write_outputs()

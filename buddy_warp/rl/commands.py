@@ -1,0 +1,224 @@
+"""Low-level pretraining task: each character of a same-body pair follows commands drawn from the
+body's retargeted demonstrations: a root velocity and turning rate in its heading frame, and a
+target for each hand.
+
+The commands come from the IK retargeting's targets (``retarget.retarget_targets``: the
+demonstrator's root and wrists scaled to the body) of the motion library, frame by frame: the root's
+planar velocity and yaw rate over ``horizon`` frames, in the reference heading frame, and each
+distinct hand body's target (the mean of the wrists it stands for: the go2ar's and the Stretch's
+single gripper stand for both) as planar offset from the root in the heading frame and height above
+the floor. Each episode adds its own Gaussian offset (``CommandNoise``), so the low level learns a
+neighbourhood of the demonstrated commands rather than their replay. The interactions need exactly
+these skills: walk or drive where the partner is, turn with them, put the hand where the contact is.
+
+Observation per character: ``[own proprioception (proprio_dim), command (command_dim)]``; the command
+feeds the privileged encoder of ``PrivilegedImitationPolicy``, which is discarded after pretraining,
+so the latent space is what the transfer's high level steers.
+
+Reward per world, the mean over both characters of
+``w_velocity exp(-|v_xy - c_v|^2 / s_v^2) + w_yaw exp(-(w_z - c_w)^2 / s_w^2)
++ w_hand mean_h exp(-|p_h - c_h|^2 / s_h^2) + w_upright max(0, z_z)
+- w_action_rate mean((a_t - a_{t-1})^2)``, where z_z is the vertical component of the root's up
+axis. Falls end the episode (the env's termination), which forfeits the reward still to come.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from buddy_warp.clip import InteractionClip
+from buddy_warp.env import InteractionEnv
+from buddy_warp.quat import quat_rotate, rotate_z, yaw_of
+from buddy_warp.retarget import retarget_targets
+from buddy_warp.rl.imitation import proprioceptive_dims
+
+WRISTS = ("l_wrist", "r_wrist")
+
+
+@dataclass(frozen=True)
+class CommandNoise:
+    """Standard deviations of the per-episode command offsets: planar velocity (m/s), yaw rate
+    (rad/s), hand target (m)."""
+
+    velocity: float = 0.15
+    yaw_rate: float = 0.3
+    hand: float = 0.05
+
+
+@dataclass(frozen=True)
+class CommandReward:
+    """Weights and scales of the tracking reward (see the module docstring)."""
+
+    w_velocity: float = 0.4
+    w_yaw: float = 0.2
+    w_hand: float = 0.3
+    w_upright: float = 0.1
+    w_action_rate: float = 0.05
+    velocity_scale: float = 0.3  # m/s
+    yaw_scale: float = 0.6  # rad/s
+    hand_scale: float = 0.12  # m
+
+
+@dataclass(frozen=True)
+class HandTargets:
+    """The bodies a body's hand commands are for: ``bodies`` [H] (body index within one agent),
+    ``offsets`` [H, 3] (body frame), and ``wrists`` [H] tuples of the demonstrator's wrists each stands for."""
+
+    bodies: tuple[int, ...]
+    offsets: np.ndarray
+    wrists: tuple[tuple[str, ...], ...]
+
+
+def hand_targets(targets) -> HandTargets:
+    """Group the wrists of ``targets`` (``retarget.RetargetTargets``) by the body point they are
+    placed on: one hand command per distinct point, in the order the wrists first appear."""
+    groups: dict[tuple, list[str]] = {}
+    where: dict[tuple, tuple[int, np.ndarray]] = {}
+    for name in WRISTS:
+        k = targets.names.index(name)
+        key = (int(targets.bodies[k]), *np.round(targets.offsets[k], 6))
+        groups.setdefault(key, []).append(name)
+        where[key] = (int(targets.bodies[k]), np.asarray(targets.offsets[k], dtype=np.float64))
+    keys = list(groups)
+    return HandTargets(
+        bodies=tuple(where[k][0] for k in keys),
+        offsets=np.stack([where[k][1] for k in keys]),
+        wrists=tuple(tuple(groups[k]) for k in keys),
+    )
+
+
+def library_commands(clip: InteractionClip, person: int, agent: str, horizon: int = 10) -> tuple[np.ndarray, HandTargets]:
+    """Commands of ``person`` of ``clip`` for body ``agent``, per frame: ``[T, 3 + 3 H]`` float64 of
+    (v_x, v_y, yaw rate, then per hand: x, y in the heading frame relative to the root, height), the
+    velocities differenced over ``horizon`` frames ahead (fewer at the clip's end; the last frame
+    repeats the one before), and the hands they are for."""
+    targets = retarget_targets(clip, person, agent)
+    hands = hand_targets(targets)
+    root = targets.points[:, 0]  # [T, 3]
+    yaw = yaw_of(targets.root_rotation)  # [T]
+    T = root.shape[0]
+    if T < 2:
+        raise ValueError(f"{clip.source}: commands need at least 2 frames")
+    origin = np.minimum(np.arange(T), T - 2)  # the last frame repeats the one before
+    ahead = np.minimum(origin + horizon, T - 1)
+    dt = (ahead - origin) / clip.fps
+    velocity = (root[ahead, :2] - root[origin, :2]) / dt[:, None]
+    turn = np.angle(np.exp(1j * (yaw[ahead] - yaw[origin]))) / dt
+    cos, sin = np.cos(-yaw), np.sin(-yaw)
+    velocity = rotate_z(velocity, cos, sin)
+    columns = [velocity, turn[:, None]]
+    for wrists in hands.wrists:
+        point = np.mean([targets.points[:, targets.names.index(w)] for w in wrists], axis=0)  # [T, 3]
+        planar = rotate_z(point[:, :2] - root[:, :2], cos, sin)
+        columns += [planar, point[:, 2:3]]
+    return np.concatenate(columns, axis=1), hands
+
+
+class CommandTrackingTask:
+    """Runner-compatible env (``obs_dims``, ``action_dims``, ``critic_obs_dim``, ``reset``, ``step``)
+    over an ``InteractionEnv`` of one body twice whose clip is the motion library, ``clips`` joined
+    end to end: character a follows the commands of person a (see the module docstring). In a world
+    that ends at a step the env has already reset it, so that one reward reads the new episode's
+    first state."""
+
+    def __init__(
+        self,
+        env: InteractionEnv,
+        clips: list[InteractionClip],
+        noise: CommandNoise | None = None,
+        reward: CommandReward | None = None,
+        seed: int = 0,
+    ) -> None:
+        if env.agent_names[0] != env.agent_names[1]:
+            raise ValueError("the command task trains one body: both agents must share the embodiment")
+        frames = sum(c.num_frames for c in clips)
+        if frames != env.num_frames:
+            raise ValueError(f"the library's clips have {frames} frames, the env's clip {env.num_frames}")
+        self.env = env
+        self.num_worlds = env.num_worlds
+        self.noise, self.weights = noise or CommandNoise(), reward or CommandReward()
+        agent = env.agent_names[0]
+        # each clip on its own, so no command differences across the junction of two clips
+        parts = [[library_commands(clip, a, agent) for clip in clips] for a in range(2)]
+        self.hands = parts[0][0][1]
+        commands = np.stack([np.concatenate([c for c, _ in person]) for person in parts])  # [2, T, C]
+        self.commands = torch.as_tensor(commands, dtype=torch.float32, device=env.device)
+        self.command_dim = self.commands.shape[-1]
+        self.proprio_dim = proprioceptive_dims(env)[0]
+        self.obs_dims = (self.proprio_dim + self.command_dim,) * 2
+        self.action_dims = env.action_dims
+        self.critic_obs_dim = sum(self.obs_dims)
+        self.reference_dim = self.command_dim
+        n_hands = len(self.hands.bodies)
+        scales = [self.noise.velocity] * 2 + [self.noise.yaw_rate] + [self.noise.hand] * (3 * n_hands)
+        self._noise_scale = torch.tensor(scales, device=env.device)
+        self._generator = torch.Generator(device=env.device).manual_seed(seed)
+        self._offsets = torch.zeros(2, env.num_worlds, self.command_dim, device=env.device)
+        self._previous = [torch.zeros(env.num_worlds, d, device=env.device) for d in env.action_dims]
+        self._hand_offsets = torch.as_tensor(self.hands.offsets, dtype=torch.float32, device=env.device)  # [H, 3]
+
+    def _redraw(self, mask: torch.Tensor) -> None:
+        """New per-episode command offsets and no previous action in the worlds of ``mask`` [W]."""
+        fresh = torch.randn(self._offsets.shape, generator=self._generator, device=self.env.device) * self._noise_scale
+        self._offsets = torch.where(mask[None, :, None], fresh, self._offsets)
+        for prev in self._previous:
+            prev.masked_fill_(mask[:, None], 0.0)
+
+    def command(self, a: int, frame: torch.Tensor) -> torch.Tensor:
+        """Character a's command at reference ``frame`` [W] -> [W, command_dim] (offsets included)."""
+        return self.commands[a][frame.long()] + self._offsets[a]
+
+    def hand_positions(self, a: int) -> torch.Tensor:
+        """Character a's hand points [W, H, 3]: planar offset from its root in its heading frame, height."""
+        slot = self.env.slots[a]
+        body_q = self.env.body_q
+        root = body_q[:, slot.root_body]
+        yaw = yaw_of(root[:, 3:7])
+        hands = body_q[:, [slot.body_offset + b for b in self.hands.bodies]]  # [W, H, 7]
+        point = hands[..., :3] + quat_rotate(hands[..., 3:7], self._hand_offsets.expand_as(hands[..., :3]))
+        cos, sin = torch.cos(-yaw)[:, None], torch.sin(-yaw)[:, None]
+        planar = rotate_z(point[..., :2] - root[:, None, :2], cos, sin)
+        return torch.cat((planar, point[..., 2:3]), dim=-1)
+
+    def _observe(self, obs: dict) -> dict:
+        frame = self.env.frame
+        out = [torch.cat((obs["agent"][a][:, : self.proprio_dim], self.command(a, frame)), dim=1) for a in range(2)]
+        return {"agent": out, "critic": torch.cat(out, dim=1)}
+
+    def reset(self) -> dict:
+        obs = self.env.reset()
+        self._redraw(torch.ones(self.num_worlds, dtype=torch.bool, device=self.env.device))
+        return self._observe(obs)
+
+    def tracking_reward(self, obs: dict, frame: torch.Tensor, actions: list[torch.Tensor]) -> torch.Tensor:
+        """Mean reward of the two characters for the state ``obs`` (the env's) at reference ``frame`` [W]
+        after ``actions`` -> [W]."""
+        w = self.weights
+        total = torch.zeros(self.num_worlds, device=self.env.device)
+        for a in range(2):
+            own = obs["agent"][a]
+            cmd = self.command(a, frame)
+            velocity_err = ((own[:, 7:9] - cmd[:, :2]) ** 2).sum(1)
+            yaw_err = (own[:, 12] - cmd[:, 2]) ** 2
+            hand_err = ((self.hand_positions(a) - cmd[:, 3:].reshape(self.num_worlds, -1, 3)) ** 2).sum(-1)
+            rate = ((actions[a].clamp(-1.0, 1.0) - self._previous[a]) ** 2).mean(1)
+            total += (
+                w.w_velocity * torch.exp(-velocity_err / w.velocity_scale**2)
+                + w.w_yaw * torch.exp(-yaw_err / w.yaw_scale**2)
+                + w.w_hand * torch.exp(-hand_err / w.hand_scale**2).mean(1)
+                + w.w_upright * own[:, 6].clamp_min(0.0)
+                - w.w_action_rate * rate
+            )
+        return 0.5 * total
+
+    def step(self, actions: list[torch.Tensor]):
+        obs, _, done, info = self.env.step(actions)
+        reward = self.tracking_reward(obs, info["frame"], actions)
+        for prev, act in zip(self._previous, actions):
+            prev.copy_(act.clamp(-1.0, 1.0))
+        self._redraw(done)
+        info = dict(info, tracking=reward)
+        return self._observe(obs), reward, done, info

@@ -1,0 +1,186 @@
+"""The command-tracking pretraining task: commands read from a demonstration whose motion is known
+by construction, and the task's observation and reward against a float64 reference computed from
+the env's state."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+import scenes
+from buddy_warp import pipeline
+from buddy_warp.clip import InteractionClip
+from buddy_warp.embodiments import get_embodiment
+from buddy_warp.env import EnvConfig
+from buddy_warp.retarget import body_scale, retarget_targets
+from buddy_warp.rl.commands import CommandNoise, CommandReward, CommandTrackingTask, library_commands
+from buddy_warp.skeleton import rest_positions
+
+FPS = 30.0
+T = 40
+
+
+def rot_z(theta: np.ndarray) -> np.ndarray:
+    """[T] angles -> [T, 3, 3] rotations about +Z."""
+    c, s = np.cos(theta), np.sin(theta)
+    z, o = np.zeros_like(theta), np.ones_like(theta)
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+
+
+def moving_clip(heading: float, speed: float, turn: float) -> InteractionClip:
+    """Person 0: the rest pose turned to ``heading`` + ``turn`` t about its pelvis and walked at
+    ``speed`` (m/s) along world +X; person 1 stands 2 m away."""
+    rest = rest_positions().astype(np.float64)  # [22, 3], faces +X
+    t = np.arange(T) / FPS
+    pelvis = rest[0]
+    body = np.einsum("tij,kj->tki", rot_z(heading + turn * t), rest - pelvis) + pelvis
+    body[:, :, 0] += speed * t[:, None]
+    other = np.broadcast_to(rest + np.array([2.0, 0.0, 0.0]), (T, 22, 3))
+    return InteractionClip(np.stack([body, other], axis=1), FPS, "test")
+
+
+@pytest.mark.parametrize("agent", ["go2ar", "stretch", "humanoid"])
+def test_commands_are_the_scaled_walk_in_the_heading_frame_and_the_turning_rate(agent):
+    heading, speed, turn = 0.7, 0.5, 0.4
+    clip = moving_clip(heading, speed, turn)
+    commands, hands = library_commands(clip, 0, agent, horizon=10)
+    scale = body_scale(get_embodiment(agent), clip.positions[:, 0].astype(np.float64))
+    yaw = heading + turn * np.arange(T) / FPS
+    # the world +X walk seen from a body facing yaw, at the body's size
+    expected_v = scale * speed * np.stack([np.cos(-yaw), np.sin(-yaw)], axis=1)
+    np.testing.assert_allclose(commands[:, :2], expected_v, atol=1e-5)
+    np.testing.assert_allclose(commands[:, 2], turn, atol=1e-4)  # positions are float32
+    # a rigid motion: the hands stay where they are in the heading frame, at their height
+    targets = retarget_targets(clip, 0, agent)
+    for h, wrists in enumerate(hands.wrists):
+        k = [targets.names.index(w) for w in wrists]
+        point0 = targets.points[0, k].mean(0)
+        planar0 = rot_z(np.array([-yaw[0]]))[0, :2, :2] @ (point0[:2] - targets.points[0, 0, :2])
+        np.testing.assert_allclose(commands[:, 3 + 3 * h : 5 + 3 * h], np.broadcast_to(planar0, (T, 2)), atol=1e-5)
+        np.testing.assert_allclose(commands[:, 5 + 3 * h], point0[2], atol=1e-6)
+    assert commands.shape == (T, 3 + 3 * len(hands.bodies))
+
+
+def test_the_grippers_stand_for_both_wrists_and_the_humans_have_two_hands():
+    clip = moving_clip(0.0, 0.0, 0.0)
+    assert library_commands(clip, 0, "go2ar")[1].wrists == (("l_wrist", "r_wrist"),)
+    assert library_commands(clip, 0, "stretch")[1].wrists == (("l_wrist", "r_wrist"),)
+    assert library_commands(clip, 0, "humanoid")[1].wrists == (("l_wrist",), ("r_wrist",))
+
+
+def test_a_clip_end_repeats_the_last_difference_and_the_velocity_window_shortens():
+    clip = moving_clip(0.0, 0.3, 0.0)
+    commands, _ = library_commands(clip, 0, "stretch", horizon=10)
+    assert np.all(np.isfinite(commands))
+    np.testing.assert_allclose(commands[-1], commands[-2], atol=1e-6)
+
+
+def library(frames: int = 30) -> list[InteractionClip]:
+    return [replace(scenes.generate(name, 0), positions=scenes.generate(name, 0).positions[:frames]) for name in ("handshake", "circling")]
+
+
+@pytest.fixture(scope="module")
+def task() -> CommandTrackingTask:
+    clips = library()
+    joined = InteractionClip(np.concatenate([c.positions for c in clips]), FPS, "library")
+    env = pipeline.make_env(("go2ar", "go2ar"), pipeline.placeholder_graph(joined), 3, "cpu", 0, EnvConfig(), physics_threads=1)
+    return CommandTrackingTask(env, clips, seed=0)
+
+
+def reference_reward(task: CommandTrackingTask, obs: dict, frame: np.ndarray, actions, previous, offsets) -> np.ndarray:
+    """The module docstring's reward in float64 numpy from the env's bodies and observation."""
+    w = CommandReward()
+    env = task.env
+    body_q = env.body_q.detach().numpy().astype(np.float64)
+    total = np.zeros(env.num_worlds)
+    for a in range(2):
+        own = obs["agent"][a].numpy().astype(np.float64)
+        cmd = task.commands[a].numpy().astype(np.float64)[frame] + offsets[a]
+        slot = env.slots[a]
+        root = body_q[:, slot.root_body]
+        x, y, z, qw = root[:, 3], root[:, 4], root[:, 5], root[:, 6]
+        yaw = np.arctan2(2 * (qw * z + x * y), 1 - 2 * (y * y + z * z))
+        err_h = []
+        for h, (b, off) in enumerate(zip(task.hands.bodies, task.hands.offsets)):
+            hand = body_q[:, slot.body_offset + b]
+            r = hand[:, 3:7]
+            # v' = v + 2 w (u x v) + 2 u x (u x v), u the vector part
+            u, wq = r[:, :3], r[:, 3:4]
+            tq = 2 * np.cross(u, np.broadcast_to(off, u.shape))
+            point = hand[:, :3] + off + wq * tq + np.cross(u, tq)
+            d = point[:, :2] - root[:, :2]
+            planar = np.stack([np.cos(yaw) * d[:, 0] + np.sin(yaw) * d[:, 1], -np.sin(yaw) * d[:, 0] + np.cos(yaw) * d[:, 1]], 1)
+            target = cmd[:, 3 + 3 * h : 6 + 3 * h]
+            err_h.append(((planar - target[:, :2]) ** 2).sum(1) + (point[:, 2] - target[:, 2]) ** 2)
+        hand_term = np.mean([np.exp(-e / w.hand_scale**2) for e in err_h], axis=0)
+        velocity = np.exp(-((own[:, 7:9] - cmd[:, :2]) ** 2).sum(1) / w.velocity_scale**2)
+        turning = np.exp(-((own[:, 12] - cmd[:, 2]) ** 2) / w.yaw_scale**2)
+        rate = ((np.clip(actions[a], -1, 1) - previous[a]) ** 2).mean(1)
+        upright = np.clip(own[:, 6], 0, None)
+        total += w.w_velocity * velocity + w.w_yaw * turning + w.w_hand * hand_term + w.w_upright * upright - w.w_action_rate * rate
+    return 0.5 * total
+
+
+def test_the_observation_is_proprioception_then_the_command_with_its_episode_offset(task):
+    obs = task.reset()
+    frame = task.env.frame.long()
+    for a in range(2):
+        assert obs["agent"][a].shape == (3, task.proprio_dim + task.command_dim)
+        expected = task.commands[a][frame] + task._offsets[a]
+        torch.testing.assert_close(obs["agent"][a][:, task.proprio_dim :], expected)
+    spread = task._offsets[0].std(0) / task._noise_scale
+    assert torch.all(task._offsets != 0) and torch.all(spread < 3.0)
+    assert task.command_dim == 6 and task.critic_obs_dim == 2 * obs["agent"][0].shape[1]
+
+
+def test_the_reward_matches_a_float64_reference_of_the_env_state_and_offsets_redraw_only_where_done(task):
+    task.reset()
+    g = torch.Generator().manual_seed(3)
+    previous = [np.zeros((3, d)) for d in task.action_dims]
+    for _ in range(5):
+        actions = [torch.randn(3, d, generator=g) * 0.5 for d in task.action_dims]
+        offsets = [o.numpy().astype(np.float64).copy() for o in task._offsets]
+        before = task._offsets.clone()
+        obs, reward, done, info = task.step(actions)
+        # the state the reward read is the one the step leaves (its observation's own-body part)
+        own = {"agent": [o[:, : task.proprio_dim] for o in obs["agent"]]}
+        expected = reference_reward(task, own, info["frame"].long().numpy(), [a.numpy() for a in actions], previous, offsets)
+        np.testing.assert_allclose(reward.numpy(), expected, rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(task._offsets[:, ~done], before[:, ~done])
+        previous = [np.clip(a.numpy(), -1, 1) for a in actions]
+
+
+def test_noise_off_gives_the_demonstrated_commands(task):
+    quiet = CommandTrackingTask(task.env, library(), noise=CommandNoise(0.0, 0.0, 0.0))
+    obs = quiet.reset()
+    frame = quiet.env.frame.long()
+    torch.testing.assert_close(obs["agent"][1][:, quiet.proprio_dim :], quiet.commands[1][frame])
+
+
+def test_pretrain_writes_a_low_level_that_fits_the_transfer_hierarchy(tmp_path, capsys):
+    from train.pretrain import main
+
+    main(["--agent", "stretch", "--scenes", "handshake", "--worlds", "2", "--iterations", "1", "--out", str(tmp_path), "--no-progress"])
+    saved = torch.load(tmp_path / "low_level.pt", weights_only=False)
+    clip = scenes.generate("handshake", 0)
+    env = pipeline.make_env(("stretch", "stretch"), pipeline.placeholder_graph(clip), 2, "cpu", 0, physics_threads=1)
+    transfer = pipeline.make_policy(env, ("stretch", "stretch"))
+    lines = pipeline.load_pretrained_low_levels(transfer, {"stretch": tmp_path / "low_level.pt"})
+    assert lines == [f"stretch: loaded pretrained low level {tmp_path / 'low_level.pt'}"]
+    assert saved["agent"] == "stretch" and saved["iteration"] == 1
+    assert "commands from" in capsys.readouterr().err
+
+
+def test_pretrain_with_an_unknown_task_or_body_is_one_line_and_exit_2(tmp_path, capsys):
+    from train.pretrain import main
+
+    cases = ((["--agent", "robot"], "--agent: unknown embodiment 'robot'"), (["--agent", "go2ar", "--task", "dance"], "invalid choice"))
+    for argv, expected in cases:
+        with pytest.raises(SystemExit) as info:
+            main([*argv, "--out", str(tmp_path / "x")])
+        assert info.value.code == 2
+        assert expected in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
