@@ -75,18 +75,15 @@ class HandTargets:
 def hand_targets(targets) -> HandTargets:
     """Group the wrists of ``targets`` (``retarget.RetargetTargets``) by the body point they are
     placed on: one hand command per distinct point, in the order the wrists first appear."""
-    groups: dict[tuple, list[str]] = {}
-    where: dict[tuple, tuple[int, np.ndarray]] = {}
+    groups: dict[tuple, tuple[int, np.ndarray, list[str]]] = {}  # point -> (body, offset, wrists)
     for name in WRISTS:
         k = targets.names.index(name)
-        key = (int(targets.bodies[k]), *np.round(targets.offsets[k], 6))
-        groups.setdefault(key, []).append(name)
-        where[key] = (int(targets.bodies[k]), np.asarray(targets.offsets[k], dtype=np.float64))
-    keys = list(groups)
+        body, offset = int(targets.bodies[k]), np.asarray(targets.offsets[k], dtype=np.float64)
+        groups.setdefault((body, *np.round(offset, 6)), (body, offset, []))[2].append(name)
     return HandTargets(
-        bodies=tuple(where[k][0] for k in keys),
-        offsets=np.stack([where[k][1] for k in keys]),
-        wrists=tuple(tuple(groups[k]) for k in keys),
+        bodies=tuple(body for body, _, _ in groups.values()),
+        offsets=np.stack([offset for _, offset, _ in groups.values()]),
+        wrists=tuple(tuple(wrists) for _, _, wrists in groups.values()),
     )
 
 
@@ -159,6 +156,10 @@ class CommandTrackingTask:
         self._offsets = torch.zeros(2, env.num_worlds, self.command_dim, device=env.device)
         self._previous = [torch.zeros(env.num_worlds, d, device=env.device) for d in env.action_dims]
         self._hand_offsets = torch.as_tensor(self.hands.offsets, dtype=torch.float32, device=env.device)  # [H, 3]
+        # world-local body index of each character's hands [H], for the per-step gather
+        self._hand_bodies = [
+            torch.tensor([slot.body_offset + b for b in self.hands.bodies], device=env.device) for slot in env.slots
+        ]
 
     def _redraw(self, mask: torch.Tensor) -> None:
         """New per-episode command offsets and no previous action in the worlds of ``mask`` [W]."""
@@ -177,7 +178,7 @@ class CommandTrackingTask:
         body_q = self.env.body_q
         root = body_q[:, slot.root_body]
         yaw = yaw_of(root[:, 3:7])
-        hands = body_q[:, [slot.body_offset + b for b in self.hands.bodies]]  # [W, H, 7]
+        hands = body_q[:, self._hand_bodies[a]]  # [W, H, 7]
         point = hands[..., :3] + quat_rotate(hands[..., 3:7], self._hand_offsets.expand_as(hands[..., :3]))
         cos, sin = torch.cos(-yaw)[:, None], torch.sin(-yaw)[:, None]
         planar = rotate_z(point[..., :2] - root[:, None, :2], cos, sin)
