@@ -18,12 +18,11 @@ import json
 import sys
 
 import numpy as np
-import torch
 
 from bench.sim import DEFAULT_PAIR, time_env_steps
 from buddy_warp.atomic import write_text_atomic
 from buddy_warp.errors import BuddyError, report_errors
-from buddy_warp.pipeline import parse_agents
+from buddy_warp.pipeline import device_card, parse_agents
 
 
 def four_edge_graph():
@@ -122,9 +121,9 @@ def main(argv: list[str] | None = None) -> int:
                 row["error"] = f"{type(e).__name__}: {e}"[:500]
                 print(f"{','.join(agents):<22} {n:>6} failed: {row['error']}", flush=True)
             rows.append(row)
-    if args.json:
-        card = torch.cuda.get_device_name() if args.device.startswith("cuda") else "cpu"
-        write_text_atomic(args.json, json.dumps({"device": args.device, "card": card, "steps": args.steps, "rows": rows}, indent=2))
+            if args.json:  # after every row: a run cut short keeps what it measured
+                head = {"device": args.device, "card": device_card(args.device), "steps": args.steps}
+                write_text_atomic(args.json, json.dumps({**head, "rows": rows}, indent=2))
     return 0
 
 

@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     if any(n < 1 for n in args.worlds) or args.iterations < 1:
         raise BuddyError("--worlds and --iterations must be positive")
     pipeline.check_device(args.device)
-    card = torch.cuda.get_device_name() if args.device.startswith("cuda") else "cpu"
+    card = pipeline.device_card(args.device)
     torch.set_num_threads(pipeline.torch_threads(resolve_physics("auto", args.device)))
     rows = []
     print(f"{'agents':<20} {'N':>6} {'policy steps/s':>15} {'rollout share':>14} {'s/iteration':>12}")
@@ -109,8 +109,9 @@ def main(argv: list[str] | None = None) -> int:
                 row["error"] = f"{type(e).__name__}: {e}"[:500]
                 print(f"{','.join(agents):<20} {n:>6} failed: {row['error']}", flush=True)
             rows.append(row)
-    if args.json:
-        write_text_atomic(args.json, json.dumps({"device": args.device, "card": card, "iterations": args.iterations, "rows": rows}, indent=2))
+            if args.json:  # after every row: a run cut short keeps what it measured
+                head = {"device": args.device, "card": card, "iterations": args.iterations}
+                write_text_atomic(args.json, json.dumps({**head, "rows": rows}, indent=2))
     return 0
 
 

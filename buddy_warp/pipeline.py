@@ -73,6 +73,11 @@ def check_device(device: str) -> str:
     return device
 
 
+def device_card(device: str) -> str:
+    """What ran the work, for the records: the GPU's name on CUDA, else ``cpu``."""
+    return torch.cuda.get_device_name(torch.device(device)) if str(device).startswith("cuda") else "cpu"
+
+
 def check_budget(worlds: int, minutes: float | None, iterations: int | None) -> None:
     """A BuddyError unless a training job's worlds and budget (either may be None) are possible."""
     if worlds < 1:

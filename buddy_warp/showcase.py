@@ -60,6 +60,9 @@ REPORT_JSON = "showcase.json"
 SPARRING_PNG = "showcase_sparring_arm.png"
 #: the entries' filmstrips (five frames of each video), under ``docs``
 STILLS = "showcase"
+#: under the showcase's folder: entries trained on a GPU (``train.transfer --device cuda --out
+#: <out>/gpu/<scene>-<A>-<B>``), reported as extra rows beside the CPU's, with the card named
+GPU_DIR = "gpu"
 ROBOTS = frozenset({"go2ar", "stretch"})
 #: the handshake pairs whose meeting heights the paper orders, lowest first
 HANDSHAKE_ORDER: tuple[tuple[str, str], ...] = (("go2ar", "go2ar"), ("go2ar", "stretch"), ("stretch", "stretch"))
@@ -405,7 +408,7 @@ def _link(folder: Path, docs: Path) -> str | None:
     return None
 
 
-def _still(entry: Entry, folder: Path, docs: Path) -> tuple[str | None, str | None]:
+def _still(entry: Entry, folder: Path, docs: Path, suffix: str = "") -> tuple[str | None, str | None]:
     """The entry's filmstrip under ``docs/showcase/`` (made from its video when missing or older
     than it), relative to ``docs``, or None and why not. The video itself stays in the run folder,
     too large for the repository; the still is what the report shows."""
@@ -414,7 +417,7 @@ def _still(entry: Entry, folder: Path, docs: Path) -> tuple[str | None, str | No
     video = folder / "video.mp4"
     if not video.is_file():
         return None, "no video"
-    still = docs / STILLS / f"{entry.name}.png"
+    still = docs / STILLS / f"{entry.name}{suffix}.png"
     if not still.is_file() or still.stat().st_mtime < video.stat().st_mtime:
         try:
             filmstrip(video, still)
@@ -428,7 +431,17 @@ def _figures(measures: dict[str, Any]) -> dict[str, Any]:
     return {k: measures.get(k) for k in keys}
 
 
-def entry_summary(entry: Entry, folder: Path, docs: Path) -> dict[str, Any]:
+def run_card(folder: Path) -> str:
+    """What trained the run in ``folder``: the GPU's name its ``run.json`` records, ``cuda`` for a
+    GPU run that predates the record, else ``cpu``."""
+    try:
+        info = json.loads((folder / "run.json").read_text())
+    except (OSError, ValueError):
+        return "cpu"
+    return str(info.get("card") or info.get("device") or "cpu")
+
+
+def entry_summary(entry: Entry, folder: Path, docs: Path, still_suffix: str = "") -> dict[str, Any]:
     """The showcase's record of one entry (``showcase.json``): its state and, once done, its
     figures from ``evaluation.json`` and the targets checked from them."""
     status = entry_status(folder)
@@ -436,6 +449,7 @@ def entry_summary(entry: Entry, folder: Path, docs: Path) -> dict[str, Any]:
                            "run": str(folder), "state": status.state, "progress": status.describe()}  # fmt: skip
     if status.state != DONE:
         return row
+    row["card"] = run_card(folder)
     report = read_evaluation(folder)
     assert report is not None
     r_ic = report["interaction_reward"]
@@ -443,7 +457,7 @@ def entry_summary(entry: Entry, folder: Path, docs: Path) -> dict[str, Any]:
     episodes = int(report.get("episodes", 16))
     fall_fraction = float(report["fall_fraction"]["policy"])
     targets = entry_targets(entry, report)
-    still, still_missing = _still(entry, folder, docs)
+    still, still_missing = _still(entry, folder, docs, still_suffix)
     row.update(
         still=still,
         still_missing=still_missing,
@@ -471,7 +485,7 @@ def _deg(value: float | None) -> str:
     return "-" if value is None else f"{math.degrees(value):.0f}"
 
 
-TABLE_HEAD = ("entry", "state", "train min", "r_ic policy", "r_ic IK", "r_ic zero", "x zero", "x IK",
+TABLE_HEAD = ("entry", "state", "trained on", "train min", "r_ic policy", "r_ic IK", "r_ic zero", "x zero", "x IK",
               "contact policy", "contact IK", "demo contact frames", "dist. err", "swept deg (demo)", "lag s",
               "falls", "hand height m (demo)", "video", "targets met", "targets missed")  # fmt: skip
 
@@ -486,7 +500,7 @@ def _table_row(row: dict[str, Any]) -> str:
     falls = row["falls"]
     link = f"[video]({row['link']})" if row["link"] else "-"
     cells = [
-        row["entry"], "done", f"{row['training_minutes']:.1f}",
+        row["entry"], "done", row.get("card", "cpu"), f"{row['training_minutes']:.1f}",
         _num(r["policy"]), _num(r["ik_retarget"]), _num(r["zero_action"]),
         _num(row["policy_over_zero"], ".2f"), _num(row["policy_over_ik"], ".2f"),
         _num(policy.get("contact_recall"), ".2f"), _num(ik.get("contact_recall"), ".2f"),
@@ -525,14 +539,21 @@ def report_markdown(summary: dict[str, Any]) -> str:
         "|" + " --- |" * len(head),
     ]
     lines += [_table_row(row) for row in summary["entries"]]
-    done = [row for row in summary["entries"] if row["state"] == DONE]
+    if summary.get("gpu"):
+        lines += ["", "## Trained on a GPU", "",
+                  f"Entries trained on a GPU (`{summary['out']}/{GPU_DIR}/`; evaluated like the others, on the CPU's",
+                  "physics). The targets checked are the showcase's, set for 20 minutes on a 2-core CPU.", "",
+                  "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]  # fmt: skip
+        lines += [_table_row(row) for row in summary["gpu"]]
+    done = [row for row in summary["entries"] + summary.get("gpu", []) if row["state"] == DONE]
     if done:
         lines += ["", "## What the pairs do", "",
                   "Five frames of each entry's video, evenly spaced over the whole clip (first and last",
                   "included): the agents solid, the demonstrators ghosted, the graph's edges drawn.", ""]  # fmt: skip
         for row in done:
             still = f"![{row['entry']}]({row['still']})" if row["still"] else f"no still: {row['still_missing']}"
-            lines += [f"**{row['entry']}**", "", still, ""]
+            where = "" if row.get("card", "cpu") == "cpu" else f" (trained on {row['card']})"
+            lines += [f"**{row['entry']}**{where}", "", still, ""]
         lines.pop()
     hs = summary["handshake"]
     lines += ["", "## Handshake height: does the pair adapt it to its bodies?", "",
@@ -571,6 +592,7 @@ def showcase_summary(entries: Sequence[Entry], out: Path, docs: Path) -> dict[st
     """The whole showcase as read from the run folders under ``out`` (``showcase.json``); writes
     the sparring plot into ``docs`` where the sparring run has a graph."""
     rows = [entry_summary(e, out / e.name, docs) for e in entries]
+    gpu = [entry_summary(e, out / GPU_DIR / e.name, docs, "-gpu") for e in entries if (out / GPU_DIR / e.name).is_dir()]
     by_entry = {row["entry"]: row for row in rows}
     pairs, heights = [], {}
     for pair in HANDSHAKE_ORDER:
@@ -583,6 +605,7 @@ def showcase_summary(entries: Sequence[Entry], out: Path, docs: Path) -> dict[st
     return {
         "out": str(out),
         "entries": rows,
+        "gpu": gpu,
         "handshake": {"pairs": pairs, "ordered": handshake_order(heights)},
         "sparring": sparring_arms(out / sparring.name, docs / SPARRING_PNG) if sparring in entries else None,
     }

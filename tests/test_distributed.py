@@ -316,6 +316,7 @@ def test_torchrun_run_on_two_processes_resumes_on_one_and_on_two_again(tmp_path)
     assert first.stderr.count("training stretch + stretch on circling") == 1
     info = json.loads((out / "run.json").read_text())
     assert info["processes"] == 2 and info["worlds_per_process"] == 4
+    assert info["device"] == info["card"] == "cpu"  # on a GPU: the card's name
     assert [int(r["total_steps"]) for r in metrics(out)] == [2 * per_process, 4 * per_process]
 
     transfer(out, processes=1, iterations=3, resume=True)

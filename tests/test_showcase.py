@@ -29,6 +29,7 @@ from buddy_warp.showcase import (
     gripper_arm_labels,
     handshake_order,
     parse_only,
+    run_card,
     run_showcase,
     transfer_command,
     write_report,
@@ -251,6 +252,35 @@ def test_the_report_holds_each_runs_numbers_and_the_targets_checked_from_them(tm
     assert f"**{go2ar.label}**\n\nno still: " in md
     assert rows[humans.label]["still_missing"] == "no video"
     assert sorted(p.name for p in (docs / "showcase").iterdir()) == [f"{CIRCLING.name}.png"]
+
+
+def test_a_gpu_run_is_an_extra_row_naming_its_card_beside_the_cpu_row(tmp_path):
+    out, docs = tmp_path / "out", tmp_path / "docs"
+    fake_run(out / CIRCLING.name, CIRCLING, 80, 1200.0, evaluation=evaluation(80))
+    gpu = fake_run(out / "gpu" / CIRCLING.name, CIRCLING, 600, 180.0, minutes=3.0,
+                   evaluation=evaluation(600, r_ic=(0.5, 0.1, 0.1), training_s=180.0))  # fmt: skip
+    info = json.loads((gpu / "run.json").read_text())
+    (gpu / "run.json").write_text(json.dumps({**info, "device": "cuda", "card": "NVIDIA H200"}))
+    md = write_report(ENTRIES, out, docs).read_text()
+
+    summary = json.loads((docs / "showcase.json").read_text())
+    assert [row["entry"] for row in summary["gpu"]] == [CIRCLING.label]
+    assert summary["gpu"][0]["card"] == "NVIDIA H200" and summary["gpu"][0]["policy_over_zero"] == pytest.approx(5.0)
+    cpu_row = next(row for row in summary["entries"] if row["entry"] == CIRCLING.label)
+    assert cpu_row["card"] == "cpu" and cpu_row["policy_over_zero"] == pytest.approx(3.0)
+    cpu_part, gpu_part = md.split("## Trained on a GPU")
+    assert f"| {CIRCLING.label} | done | cpu | 20.0 |" in cpu_part
+    assert f"| {CIRCLING.label} | done | NVIDIA H200 | 3.0 |" in gpu_part.split("## What the pairs do")[0]
+    assert f"**{CIRCLING.label}** (trained on NVIDIA H200)" in gpu_part
+    assert [r["entry"] for r in summary["entries"]] == [e.label for e in ENTRIES]  # the CPU matrix unchanged
+
+
+def test_a_run_without_a_card_is_named_by_its_device(tmp_path):
+    assert run_card(tmp_path) == "cpu"
+    (tmp_path / "run.json").write_text(json.dumps({"device": "cuda"}))
+    assert run_card(tmp_path) == "cuda"
+    (tmp_path / "run.json").write_text(json.dumps({"device": "cpu", "card": "cpu"}))
+    assert run_card(tmp_path) == "cpu"
 
 
 @pytest.mark.parametrize(

@@ -169,6 +169,7 @@ def main(argv: list[str] | None = None) -> None:
     info = pipeline.run_info(
         scene, agents, eig_origin, env_config, policy_config, PPOConfig(),
         worlds_per_process=args.worlds, processes=world_size(), seed=args.seed, device=args.device,
+        card=pipeline.device_card(args.device),
         physics=env.physics, budget={"iterations": iterations, "minutes": minutes}, shaping=args.shaping,
         **({"demo": demo.meta["demo"]} if demo is not None else {}),
     )  # fmt: skip
