@@ -118,6 +118,44 @@ def test_mjcf_loads_in_c_mujoco_with_one_actuator_per_action(name):
     assert e.action_dim == {"humanoid": 63, "child": 63, "go2ar": 18, "stretch": 6}[name]
 
 
+def test_the_childs_fastest_servo_rings_no_faster_than_the_adults():
+    """sqrt(kp / inertia) per hinge, the inertia the mass matrix's diagonal at rest (armature
+    included): the fastest servo bounds the stable sim step, so the child's must not outrun the
+    adult's (its armature-dominated joints would by sqrt 2 with armature scaled as mass x length^2)."""
+
+    def frequencies(name: str) -> np.ndarray:
+        model, data = _mujoco_neutral(name)
+        mujoco.mj_forward(model, data)
+        dofs = model.jnt_dofadr[model.actuator_trnid[:, 0]]
+        inertia, unit, column = np.zeros(len(dofs)), np.zeros(model.nv), np.zeros(model.nv)
+        for k, dof in enumerate(dofs):  # the mass matrix's diagonal, armature included
+            unit[:] = 0.0
+            unit[dof] = 1.0
+            mujoco.mj_mulM(model, data, column, unit)
+            inertia[k] = column[dof]
+        return np.sqrt(model.actuator_gainprm[:, 0] / inertia)
+
+    adult, child = frequencies("humanoid"), frequencies("child")
+    assert child.max() <= 1.15 * adult.max()
+    assert (child / adult).min() == pytest.approx(1.0, abs=0.01)  # where armature dominates: equal
+
+
+def test_the_child_stands_under_the_zero_action_with_the_training_reset_noise():
+    import scenes
+    from buddy_warp import pipeline
+    from buddy_warp.baselines import zero_controller
+    from buddy_warp.env import EnvConfig
+
+    env = pipeline.make_env(("child", "child"), pipeline.placeholder_graph(scenes.generate("handshake", 0)), 8, "cpu", 0,
+                            EnvConfig(episode_seconds=10.0))  # fmt: skip
+    act, step = zero_controller(env)
+    obs, falls = env.reset(), 0
+    for _ in range(300):  # 5 s
+        obs, _, done, _ = step(act(obs))
+        falls += int(done.sum())
+    assert falls <= 1
+
+
 @pytest.mark.parametrize("name", EMBODIMENT_NAMES)
 def test_newton_model_mass_matches_c_mujoco_and_the_spec(name):
     e = get_embodiment(name)

@@ -117,7 +117,8 @@ def humanoid_mjcf(scale: float = 1.0, mass: float = 70.0) -> str:
     Bodies are named after the SMPL joints and sit at the joints of the rest T-pose; every non-root
     body has three limited hinges about its x, y and z axes (``<body>_x/_y/_z``) driven by position
     actuators; one density over all shapes makes the masses proportional to segment volume. Gains
-    scale with mass x length (gravity torque) and damping with mass x length^1.5 (same damping ratio).
+    scale with mass x length (gravity torque), damping with mass x length^1.5 (same damping ratio) and
+    the joints' armature with the gains (same servo frequency).
     """
     geoms = _humanoid_geoms(scale)
     total_volume = sum(_geom_volume(k, g) for body in geoms.values() for k, g in body)
@@ -167,7 +168,11 @@ def humanoid_mjcf(scale: float = 1.0, mass: float = 70.0) -> str:
         lines.append(f"{pad}</body>")
 
     emit(0, 2)
-    armature = 0.02 * mass_scale * scale**2
+    # The position servos are integrated at the env's fixed sim step, where a joint's servo frequency
+    # sqrt(kp / armature) bounds the stable step: armature scales with the gains (mass x length), so
+    # that frequency is the adult's at every size (with mass x length^2 a half-size body's servos
+    # ring faster than the step allows and it topples from small perturbations).
+    armature = 0.02 * gain_scale
     return "\n".join(
         [
             f'<mujoco model="smpl_humanoid_{scale:g}">',
