@@ -105,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     if any(n < 1 for n in args.worlds) or args.steps < 1:
         raise BuddyError("--worlds and --steps must be positive")
     eig = four_edge_graph()
+    head = {"device": args.device, "card": device_card(args.device), "steps": args.steps}
     rows = []
     print(f"{'agents':<22} {'N':>6} {'policy steps/s':>15} {'sim world-steps/s':>18} {'uncaptured':>11} {'physics only':>13}")
     for agents in pairs:
@@ -122,7 +123,6 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{','.join(agents):<22} {n:>6} failed: {row['error']}", flush=True)
             rows.append(row)
             if args.json:  # after every row: a run cut short keeps what it measured
-                head = {"device": args.device, "card": device_card(args.device), "steps": args.steps}
                 write_text_atomic(args.json, json.dumps({**head, "rows": rows}, indent=2))
     return 0
 

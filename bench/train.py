@@ -95,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         raise BuddyError("--worlds and --iterations must be positive")
     pipeline.check_device(args.device)
     card = pipeline.device_card(args.device)
+    head = {"device": args.device, "card": card, "iterations": args.iterations}
     torch.set_num_threads(pipeline.torch_threads(resolve_physics("auto", args.device)))
     rows = []
     print(f"{'agents':<20} {'N':>6} {'policy steps/s':>15} {'rollout share':>14} {'s/iteration':>12}")
@@ -110,7 +111,6 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{','.join(agents):<20} {n:>6} failed: {row['error']}", flush=True)
             rows.append(row)
             if args.json:  # after every row: a run cut short keeps what it measured
-                head = {"device": args.device, "card": card, "iterations": args.iterations}
                 write_text_atomic(args.json, json.dumps({**head, "rows": rows}, indent=2))
     return 0
 

@@ -119,13 +119,16 @@ def parse_only(values: Sequence[str] | None) -> tuple[Entry, ...]:
 class EntryStatus:
     """What an entry's run folder holds. ``state``: NOT_STARTED, PARTIAL, TRAINED or DONE;
     ``iteration``/``training_s``: the checkpoint's (None without one); ``budget``: run.json's
-    ``{"iterations", "minutes"}``; ``worlds``: the worlds per process it was trained with."""
+    ``{"iterations", "minutes"}``; ``worlds``: the worlds per process it was trained with;
+    ``card``: what trained it, the GPU's name run.json records, ``cuda`` for a GPU run that predates
+    the record, else ``cpu``."""
 
     state: str
     iteration: int | None = None
     training_s: float | None = None
     budget: dict[str, Any] | None = None
     worlds: int | None = None
+    card: str = "cpu"
 
     def describe(self) -> str:
         if self.iteration is None:
@@ -171,11 +174,12 @@ def entry_status(folder: Path) -> EntryStatus:
     iteration, training_s = int(state["iteration"]), float(state["elapsed_s"])
     budget = dict(info.get("budget") or {})
     worlds = info.get("worlds_per_process")
+    card = str(info.get("card") or info.get("device") or "cpu")
     if not budget_reached(budget, iteration, training_s):
-        return EntryStatus(PARTIAL, iteration, training_s, budget, worlds)
+        return EntryStatus(PARTIAL, iteration, training_s, budget, worlds, card)
     report = read_evaluation(folder)
     done = report is not None and report.get("iteration") == iteration
-    return EntryStatus(DONE if done else TRAINED, iteration, training_s, budget, worlds)
+    return EntryStatus(DONE if done else TRAINED, iteration, training_s, budget, worlds, card)
 
 
 # ---- running the entries ---------------------------------------------------------------------
@@ -431,16 +435,6 @@ def _figures(measures: dict[str, Any]) -> dict[str, Any]:
     return {k: measures.get(k) for k in keys}
 
 
-def run_card(folder: Path) -> str:
-    """What trained the run in ``folder``: the GPU's name its ``run.json`` records, ``cuda`` for a
-    GPU run that predates the record, else ``cpu``."""
-    try:
-        info = json.loads((folder / "run.json").read_text())
-    except (OSError, ValueError):
-        return "cpu"
-    return str(info.get("card") or info.get("device") or "cpu")
-
-
 def entry_summary(entry: Entry, folder: Path, docs: Path, still_suffix: str = "") -> dict[str, Any]:
     """The showcase's record of one entry (``showcase.json``): its state and, once done, its
     figures from ``evaluation.json`` and the targets checked from them."""
@@ -449,7 +443,7 @@ def entry_summary(entry: Entry, folder: Path, docs: Path, still_suffix: str = ""
                            "run": str(folder), "state": status.state, "progress": status.describe()}  # fmt: skip
     if status.state != DONE:
         return row
-    row["card"] = run_card(folder)
+    row["card"] = status.card
     report = read_evaluation(folder)
     assert report is not None
     r_ic = report["interaction_reward"]
@@ -500,7 +494,7 @@ def _table_row(row: dict[str, Any]) -> str:
     falls = row["falls"]
     link = f"[video]({row['link']})" if row["link"] else "-"
     cells = [
-        row["entry"], "done", row.get("card", "cpu"), f"{row['training_minutes']:.1f}",
+        row["entry"], "done", row["card"], f"{row['training_minutes']:.1f}",
         _num(r["policy"]), _num(r["ik_retarget"]), _num(r["zero_action"]),
         _num(row["policy_over_zero"], ".2f"), _num(row["policy_over_ik"], ".2f"),
         _num(policy.get("contact_recall"), ".2f"), _num(ik.get("contact_recall"), ".2f"),
@@ -539,20 +533,20 @@ def report_markdown(summary: dict[str, Any]) -> str:
         "|" + " --- |" * len(head),
     ]
     lines += [_table_row(row) for row in summary["entries"]]
-    if summary.get("gpu"):
+    if summary["gpu"]:
         lines += ["", "## Trained on a GPU", "",
                   f"Entries trained on a GPU (`{summary['out']}/{GPU_DIR}/`; evaluated like the others, on the CPU's",
                   "physics). The targets checked are the showcase's, set for 20 minutes on a 2-core CPU.", "",
                   "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]  # fmt: skip
         lines += [_table_row(row) for row in summary["gpu"]]
-    done = [row for row in summary["entries"] + summary.get("gpu", []) if row["state"] == DONE]
+    done = [row for row in summary["entries"] + summary["gpu"] if row["state"] == DONE]
     if done:
         lines += ["", "## What the pairs do", "",
                   "Five frames of each entry's video, evenly spaced over the whole clip (first and last",
                   "included): the agents solid, the demonstrators ghosted, the graph's edges drawn.", ""]  # fmt: skip
         for row in done:
             still = f"![{row['entry']}]({row['still']})" if row["still"] else f"no still: {row['still_missing']}"
-            where = "" if row.get("card", "cpu") == "cpu" else f" (trained on {row['card']})"
+            where = "" if row["card"] == "cpu" else f" (trained on {row['card']})"
             lines += [f"**{row['entry']}**{where}", "", still, ""]
         lines.pop()
     hs = summary["handshake"]

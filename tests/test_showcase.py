@@ -29,7 +29,6 @@ from buddy_warp.showcase import (
     gripper_arm_labels,
     handshake_order,
     parse_only,
-    run_card,
     run_showcase,
     transfer_command,
     write_report,
@@ -276,11 +275,13 @@ def test_a_gpu_run_is_an_extra_row_naming_its_card_beside_the_cpu_row(tmp_path):
 
 
 def test_a_run_without_a_card_is_named_by_its_device(tmp_path):
-    assert run_card(tmp_path) == "cpu"
-    (tmp_path / "run.json").write_text(json.dumps({"device": "cuda"}))
-    assert run_card(tmp_path) == "cuda"
-    (tmp_path / "run.json").write_text(json.dumps({"device": "cpu", "card": "cpu"}))
-    assert run_card(tmp_path) == "cpu"
+    run = fake_run(tmp_path / "run", CIRCLING, 80, 1200.0, evaluation=evaluation(80))
+    assert entry_status(run).card == "cpu"
+    info = json.loads((run / "run.json").read_text())
+    (run / "run.json").write_text(json.dumps({**info, "device": "cuda"}))
+    assert entry_status(run).card == "cuda"
+    (run / "run.json").write_text(json.dumps({**info, "device": "cpu", "card": "cpu"}))
+    assert entry_status(run).card == "cpu"
 
 
 @pytest.mark.parametrize(

@@ -36,6 +36,11 @@ from buddy_warp.retarget import retarget_targets
 from buddy_warp.rl.imitation import proprioceptive_dims
 
 WRISTS = ("l_wrist", "r_wrist")
+# columns of an agent's observation (``buddy_warp.env``'s layout: root height, the root's x and z
+# axes, its linear then angular velocity, all in the heading frame)
+UP_Z = 6
+PLANAR_VELOCITY = slice(7, 9)
+YAW_RATE = 12
 
 
 @dataclass(frozen=True)
@@ -202,15 +207,15 @@ class CommandTrackingTask:
         for a in range(2):
             own = obs["agent"][a]
             cmd = self.command(a, frame)
-            velocity_err = ((own[:, 7:9] - cmd[:, :2]) ** 2).sum(1)
-            yaw_err = (own[:, 12] - cmd[:, 2]) ** 2
+            velocity_err = ((own[:, PLANAR_VELOCITY] - cmd[:, :2]) ** 2).sum(1)
+            yaw_err = (own[:, YAW_RATE] - cmd[:, 2]) ** 2
             hand_err = ((self.hand_positions(a) - cmd[:, 3:].reshape(self.num_worlds, -1, 3)) ** 2).sum(-1)
             rate = ((actions[a].clamp(-1.0, 1.0) - self._previous[a]) ** 2).mean(1)
             total += (
                 w.w_velocity * torch.exp(-velocity_err / w.velocity_scale**2)
                 + w.w_yaw * torch.exp(-yaw_err / w.yaw_scale**2)
                 + w.w_hand * torch.exp(-hand_err / w.hand_scale**2).mean(1)
-                + w.w_upright * own[:, 6].clamp_min(0.0)
+                + w.w_upright * own[:, UP_Z].clamp_min(0.0)
                 - w.w_action_rate * rate
             )
         return 0.5 * total
