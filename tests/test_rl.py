@@ -170,6 +170,17 @@ def test_same_morphology_characters_share_one_low_level_and_different_ones_do_no
     assert same.low_level_of(0).net[-1].weight.grad.abs().sum() > 0
 
 
+def test_a_body_that_declares_an_exploration_std_starts_from_it_the_others_from_the_default():
+    from buddy_warp.embodiments import get_embodiment
+
+    assert get_embodiment("humanoid").exploration_std == get_embodiment("child").exploration_std == 0.05
+    assert get_embodiment("stretch").exploration_std is None
+    mixed = HierarchicalActorCritic(("humanoid", "stretch"), (12, 9), (5, 3), 30, SMALL_POLICY, init_stds={"humanoid": 0.05})
+    _, std = mixed.action_mean_and_std(torch.randn(2, 21))
+    np.testing.assert_allclose(std[:, :5].detach().numpy(), 0.05, rtol=1e-6)
+    np.testing.assert_allclose(std[:, 5:].detach().numpy(), np.exp(SMALL_POLICY.init_log_std), rtol=1e-6)
+
+
 def test_checkpoint_resume_restores_iteration_optimizer_and_normalizer(tmp_path):
     torch.manual_seed(0)
     env = PointMassPair(16)

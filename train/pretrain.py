@@ -119,7 +119,8 @@ def main(argv: list[str] | None = None) -> None:
         reference = torch.as_tensor(np.stack([ik_retarget(clip, person, args.agent) for person in range(2)]))
         task = MotionImitationTask(env, reference)
     policy = PrivilegedImitationPolicy(
-        args.agent, 2, task.proprio_dim, task.reference_dim, env.action_dims[0], task.critic_obs_dim
+        args.agent, 2, task.proprio_dim, task.reference_dim, env.action_dims[0], task.critic_obs_dim,
+        init_std=env.embodiments[0].exploration_std,
     )
     minutes = args.minutes if args.minutes is not None or args.iterations is not None else DEFAULT_MINUTES
     runner = OnPolicyRunner(

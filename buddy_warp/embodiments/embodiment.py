@@ -151,6 +151,9 @@ class Embodiment:
     SolverMuJoCo's per-world buffers (a pair's buffers are the two agents' sums): contacts, and
     constraint rows (4 per pyramidal contact, plus joint limits). The humanoid's leave room for a
     body lying on the floor.
+
+    ``exploration_std``: the policy's initial action std in the [-1, 1] action box, for a body that
+    topples under the policy's default exploration noise (``None``: the policy's default).
     """
 
     name: str
@@ -165,6 +168,7 @@ class Embodiment:
     humanoid_scale: float | None = None
     contact_capacity: int = 48
     constraint_capacity: int = 200
+    exploration_std: float | None = None
 
     # -- the model -------------------------------------------------------------------------------
     def mjcf_text(self) -> str:

@@ -234,6 +234,9 @@ def _humanoid(name: str, scale: float, mass: float, description: str) -> Embodim
         action_scale={"default": 1.0},
         mjcf=functools.partial(humanoid_mjcf, scale, mass),
         humanoid_scale=scale,
+        # Standing in the neutral pose is open-loop: white noise of 0.05 rad on every joint target
+        # topples it within seconds, 0.37 (the policy's default) within half a second.
+        exploration_std=0.05,
     )
 
 

@@ -9,7 +9,8 @@ sees the env's critic observation. PPO trains it all end to end through the low-
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import torch
@@ -48,14 +49,16 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, out_gain: float = 1.0)
 
 class LowLevelPolicy(nn.Module):
     """One morphology's controller: (own observation [N, obs_dim], latent [N, latent_dim]) -> action
-    mean [N, action_dim]; carries that body's action log-std and observation statistics."""
+    mean [N, action_dim]; carries that body's action log-std (initially ``init_std``, else
+    ``config.init_log_std``) and observation statistics."""
 
-    def __init__(self, obs_dim: int, latent_dim: int, action_dim: int, config: PolicyConfig) -> None:
+    def __init__(self, obs_dim: int, latent_dim: int, action_dim: int, config: PolicyConfig, init_std: float | None = None) -> None:
         super().__init__()
         self.obs_dim, self.latent_dim, self.action_dim = obs_dim, latent_dim, action_dim
         self.obs_normalizer = RunningNormalizer(obs_dim)
         self.net = mlp(obs_dim + latent_dim, config.low_level_hidden, action_dim, out_gain=0.01)
-        self.log_std = nn.Parameter(torch.full((action_dim,), config.init_log_std))
+        log_std = config.init_log_std if init_std is None else math.log(init_std)
+        self.log_std = nn.Parameter(torch.full((action_dim,), log_std))
 
     def forward(self, normalised_obs: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([normalised_obs, latent], dim=-1))
@@ -94,6 +97,8 @@ class HierarchicalActorCritic(GaussianActorCritic):
     The high level reads every character's whole observation; a low level reads only the first
     ``low_level_obs_dims[i]`` entries of its character's observation (its own body's state, so the
     same low level works in pretraining and in any pair), default the whole observation.
+    ``init_stds``: a morphology's initial action std where it declares one (``config.init_log_std``
+    otherwise).
     """
 
     def __init__(
@@ -104,6 +109,7 @@ class HierarchicalActorCritic(GaussianActorCritic):
         critic_obs_dim: int,
         config: PolicyConfig | None = None,
         low_level_obs_dims: Sequence[int] | None = None,
+        init_stds: Mapping[str, float] | None = None,
     ) -> None:
         super().__init__()
         config = config or PolicyConfig()
@@ -123,7 +129,7 @@ class HierarchicalActorCritic(GaussianActorCritic):
                 if (existing.obs_dim, existing.action_dim) != (o, a):
                     raise ValueError(f"characters of morphology {name!r} disagree on observation/action size")
                 continue
-            self.low_level[name] = LowLevelPolicy(o, config.latent_dim, a, config)
+            self.low_level[name] = LowLevelPolicy(o, config.latent_dim, a, config, (init_stds or {}).get(name))
         self.high_level = mlp(sum(self.obs_dims), config.high_level_hidden, config.latent_dim * len(self.morphologies))
         self.critic_normalizer = RunningNormalizer(critic_obs_dim)
         self.critic = mlp(critic_obs_dim, config.critic_hidden, 1)
@@ -168,6 +174,7 @@ class PrivilegedImitationPolicy(GaussianActorCritic):
     kept (the encoder is discarded), so the latent space is what the transfer's high level drives.
 
     Actor observation per character: ``[own obs (obs_dim), reference (reference_dim)]``.
+    ``init_std``: the morphology's initial action std (``config.init_log_std`` when ``None``).
     """
 
     def __init__(
@@ -179,6 +186,7 @@ class PrivilegedImitationPolicy(GaussianActorCritic):
         action_dim: int,
         critic_obs_dim: int,
         config: PolicyConfig | None = None,
+        init_std: float | None = None,
     ) -> None:
         super().__init__()
         config = config or PolicyConfig()
@@ -187,7 +195,7 @@ class PrivilegedImitationPolicy(GaussianActorCritic):
         self.obs_dims = (obs_dim + reference_dim,) * characters
         self.action_dims = (action_dim,) * characters
         self.latent_dim = config.latent_dim
-        self.low_level = nn.ModuleDict({morphology: LowLevelPolicy(obs_dim, config.latent_dim, action_dim, config)})
+        self.low_level = nn.ModuleDict({morphology: LowLevelPolicy(obs_dim, config.latent_dim, action_dim, config, init_std)})
         self.reference_normalizer = RunningNormalizer(reference_dim)
         self.encoder = mlp(obs_dim + reference_dim, config.high_level_hidden, config.latent_dim)
         self.critic_normalizer = RunningNormalizer(critic_obs_dim)
