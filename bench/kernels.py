@@ -9,10 +9,12 @@ Two workloads at each world count B:
   the offsets, features, reward) and from NumPy ops.
 
 Each timing: warm-up calls, then the median (and the minimum, in the JSON) of repeated calls, each
-synchronised. Run `python -m bench.kernels --help`. Success looks like: Warp's full-graph kernel at
-least as fast as torch at B = 4096 and, on a GPU, within 2x of its memory-bandwidth floor (the bytes
-it must move at the bandwidth of a device-to-device copy measured in the same run), and the fused
-reward at least 3x faster than the composed torch ops.
+synchronised; the full graph is timed in each thread layout, and on a GPU also as the kernel alone
+(ten calls captured as one CUDA graph and replayed, so no Python around the launch). Run
+`python -m bench.kernels --help`. Success looks like: Warp's full-graph kernel at least as fast as
+torch at B = 4096 and, on a GPU, within 2x of its memory-bandwidth floor (the bytes it must move at
+the bandwidth of a device-to-device copy measured in the same run), and the fused reward at least 3x
+faster than the composed torch ops.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from tqdm import tqdm
 from buddy_warp.atomic import write_text_atomic
 from buddy_warp.errors import BuddyError, report_errors
 from buddy_warp.quat import quat_rotate
-from kernels.interaction_graph import full_graph_features
+from kernels.interaction_graph import LAYOUTS, full_graph_features
 from kernels.rewards import ROOT_EDGE_XY_EPS, FusedInteractionReward, RewardWeights, fused_interaction_reward
 
 VERTICES = 22
@@ -145,13 +147,19 @@ def bench_full_graph(worlds: int, device: str, sync, rng) -> dict[str, dict[str,
     out = torch.empty(worlds, VERTICES * VERTICES, 6, device=device)
     wa, wb = wp.from_torch(pa), wp.from_torch(pb)
     wout = wp.from_torch(out)
-    times = {
-        "warp": time_call(lambda: full_graph_features(wa, wb, out=wout), sync),
-        "warp_other_layout": time_call(lambda: full_graph_features(wa, wb, out=wout, per_element=device == "cpu"), sync),
-        "warp_torch_io": time_call(lambda: full_graph_features(pa, pb, out=out), sync),
-        "torch": time_call(lambda: torch_full_graph(pa, pb), sync),
-    }
+    times = {"warp": time_call(lambda: full_graph_features(wa, wb, out=wout), sync)}
+    for layout in LAYOUTS:
+        times[f"warp_{layout}"] = time_call(lambda layout=layout: full_graph_features(wa, wb, out=wout, layout=layout), sync)
+    times["warp_torch_io"] = time_call(lambda: full_graph_features(pa, pb, out=out), sync)
+    times["torch"] = time_call(lambda: torch_full_graph(pa, pb), sync)
     if device != "cpu":
+        # the kernel alone, without the Python call around its launch: ten calls captured as one
+        # CUDA graph and replayed
+        with wp.ScopedCapture(device=device) as capture:
+            for _ in range(10):
+                full_graph_features(wa, wb, out=wout)
+        replay = time_call(lambda: wp.capture_launch(capture.graph), sync)
+        times["warp_kernel"] = {key: value / 10 if key != "repeats" else value for key, value in replay.items()}
         # the floor: the bytes the kernel must move (read both characters, write every feature) at
         # the bandwidth of a device-to-device copy measured here
         moved = pa.numel() * 4 * 2 + out.numel() * 4
@@ -214,7 +222,7 @@ def parse_threads(text: str) -> list[int]:
 def print_table(rows: list[dict]) -> None:
     header = (
         f"{'workload':<13}{'B':>7}{'thr':>5}{'warp ms':>10}{'warp+io ms':>12}"
-        f"{'torch ms':>10}{'numpy ms':>10}{'torch/warp':>12}{'warp/floor':>12}"
+        f"{'torch ms':>10}{'numpy ms':>10}{'torch/warp':>12}{'warp/floor':>12}{'kernel/floor':>14}"
     )
     print(header)
     print("-" * len(header))
@@ -226,6 +234,7 @@ def print_table(rows: list[dict]) -> None:
             f"{r['workload']:<13}{r['worlds']:>7}{r['torch_threads']:>5}{t['warp'] * 1e3:10.3f}{via * 1e3:12.3f}"
             f"{t['torch'] * 1e3:10.3f}{numpy_ms}{t['torch'] / t['warp']:12.2f}"
             + (f"{t['warp'] / t['bandwidth_floor']:12.2f}" if "bandwidth_floor" in t else f"{'-':>12}")
+            + (f"{t['warp_kernel'] / t['bandwidth_floor']:14.2f}" if "warp_kernel" in t else f"{'-':>14}")
         )
 
 

@@ -33,6 +33,7 @@ from kernels.array_interop import (
 )
 
 FEATURE_DIM = 6
+LAYOUTS = ("edge", "vertex", "element")
 
 
 @wp.kernel
@@ -73,6 +74,30 @@ def full_graph_element_kernel(
         features[b, e, c] = pb[c] - pa[c]
     else:
         features[b, e, c] = 0.5 * (pa[c - 3] + pb[c - 3])
+
+
+@wp.kernel
+def full_graph_edge_kernel(
+    pos_a: wp.array2d(dtype=wp.vec3),  # [B, Na]
+    pos_b: wp.array2d(dtype=wp.vec3),  # [B, Nb]
+    features: wp.array3d(dtype=wp.float32),  # [B, Na*Nb, 6]
+):
+    # one thread per (world b, edge e) of a one-dimensional launch: a multi-dimensional launch
+    # decodes its thread index with 64-bit divisions, and one thread per edge reads each vertex
+    # pair once for its six values
+    t = wp.tid()
+    nb = pos_b.shape[1]
+    edges = pos_a.shape[1] * nb
+    b = t // edges
+    e = t - b * edges
+    i = e // nb
+    pa = pos_a[b, i]
+    pb = pos_b[b, e - i * nb]
+    d = pb - pa
+    mid = 0.5 * (pa + pb)
+    for c in range(3):
+        features[b, e, c] = d[c]
+        features[b, e, c + 3] = mid[c]
 
 
 @wp.kernel
@@ -129,17 +154,18 @@ def _check_positions(pos_a: wp.array, pos_b: wp.array) -> None:
         raise ValueError(f"pos_a and pos_b must have the same worlds B, got {pos_a.shape[0]} and {pos_b.shape[0]}")
 
 
-def full_graph_features(
-    pos_a: ArrayLike, pos_b: ArrayLike, out: ArrayLike | None = None, per_element: bool | None = None
-) -> ArrayLike:
+def full_graph_features(pos_a: ArrayLike, pos_b: ArrayLike, out: ArrayLike | None = None, layout: str | None = None) -> ArrayLike:
     """Features of the fully connected graph between two characters.
 
     pos_a [B, Na, 3], pos_b [B, Nb, 3] -> features [B, Na*Nb, 6], edge e = i*Nb + j, feature
     (pos_b[j] - pos_a[i], (pos_a[i] + pos_b[j]) / 2). `out` [B, Na*Nb, 6] float32, if given, is
-    overwritten and returned. Positions may also be Warp arrays of wp.vec3 [B, N]. `per_element`:
-    one thread per output value (the GPU's layout; default on CUDA) or one per vertex of a looping
-    over b (the CPU's; bench.kernels compares both).
+    overwritten and returned. Positions may also be Warp arrays of wp.vec3 [B, N]. `layout`: the
+    threads the kernel runs, one of `LAYOUTS`: "edge", one per edge (the default on CUDA);
+    "vertex", one per vertex of a looping over b (the default on the CPU, where the loop stays in
+    registers); "element", one per output value. bench.kernels compares them.
     """
+    if layout is not None and layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
     torch_out = any_torch(pos_a, pos_b)
     a = as_warp_points(pos_a, "pos_a")
     b = as_warp_points(pos_b, "pos_b")
@@ -147,9 +173,10 @@ def full_graph_features(
     device = check_same_device({"pos_a": a, "pos_b": b})
     worlds, na, nb = a.shape[0], a.shape[1], b.shape[1]
     features = output_array(out, (worlds, na * nb, FEATURE_DIM), device, "out")
-    if per_element is None:
-        per_element = device.is_cuda
-    if per_element:
+    layout = layout or ("edge" if device.is_cuda else "vertex")
+    if layout == "edge":
+        dim, kernel = worlds * na * nb, full_graph_edge_kernel
+    elif layout == "element":
         dim, kernel = (worlds, na * nb * FEATURE_DIM), full_graph_element_kernel
     else:
         dim, kernel = (worlds, na), full_graph_kernel

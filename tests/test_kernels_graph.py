@@ -9,6 +9,7 @@ import warp as wp
 
 import kernel_references as ref
 from kernels.interaction_graph import (
+    LAYOUTS,
     embedded_graph_features,
     embedded_graph_features_from_body_q,
     full_graph_features,
@@ -28,15 +29,15 @@ def _random_body_q(rng: np.random.Generator, bodies: int) -> np.ndarray:
     )
 
 
-@pytest.mark.parametrize("per_element", [False, True], ids=["per-vertex", "per-element"])
+@pytest.mark.parametrize("layout", LAYOUTS)
 @pytest.mark.parametrize("worlds, na, nb", [(1, 22, 22), (3, 5, 4), (7, 1, 6), (2, 22, 9)])
-def test_full_graph_features_match_the_float64_reference_and_fill_every_element(worlds, na, nb, per_element):
-    # both thread layouts (the CPU's default and the GPU's) on the CPU
+def test_full_graph_features_match_the_float64_reference_and_fill_every_element(worlds, na, nb, layout):
+    # every thread layout (the CPU's default, the GPU's and the third) on the CPU
     rng = np.random.default_rng(worlds * 100 + na * 10 + nb)
     pos_a = rng.normal(size=(worlds, na, 3)).astype(np.float32)
     pos_b = rng.normal(size=(worlds, nb, 3)).astype(np.float32)
     out = _poisoned((worlds, na * nb, 6))
-    got = full_graph_features(torch.from_numpy(pos_a), torch.from_numpy(pos_b), out=out, per_element=per_element)
+    got = full_graph_features(torch.from_numpy(pos_a), torch.from_numpy(pos_b), out=out, layout=layout)
     assert got is out
     ref.assert_close(got.numpy(), ref.full_graph(pos_a, pos_b))
 
@@ -48,6 +49,11 @@ def test_full_graph_edge_e_joins_vertex_e_div_nb_of_a_to_vertex_e_mod_nb_of_b():
     assert feats.shape == (1, 6, 6)
     # e = 1*3 + 1: a[1] = (1,0,0) to b[1] = (0,0,4)
     np.testing.assert_allclose(feats[0, 4].numpy(), [-1.0, 0.0, 4.0, 0.5, 0.0, 2.0])
+
+
+def test_an_unknown_full_graph_layout_is_refused_by_name():
+    with pytest.raises(ValueError, match="'diagonal'"):
+        full_graph_features(torch.zeros(1, 2, 3), torch.zeros(1, 2, 3), layout="diagonal")
 
 
 @pytest.mark.parametrize("worlds, k", [(1, 1), (5, 4), (3, 8)])
