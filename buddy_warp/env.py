@@ -75,6 +75,16 @@ BUFFER_CHECK_INTERVAL = 100
 Obs = dict  # {"agent": [Tensor [W, obs_dims[0]], Tensor [W, obs_dims[1]]], "critic": Tensor [W, critic_obs_dim]}
 
 
+# The root-state columns that open every agent's observation (see the module docstring), in the
+# heading frame; the joint positions and velocities follow them.
+ROOT_HEIGHT = slice(0, 1)
+ROOT_X_AXIS = slice(1, 4)
+ROOT_Z_AXIS = slice(4, 7)
+ROOT_LINEAR_VELOCITY = slice(7, 10)
+ROOT_ANGULAR_VELOCITY = slice(10, 13)
+ROOT_STATE_DIM = 13
+
+
 @dataclass(frozen=True)
 class RegulariserWeights:
     """Weights of the regularising rewards added to the interaction reward.
@@ -747,14 +757,16 @@ class InteractionEnv:
             sim_rel = rotate_z(self._sim_features[..., :3], cos[:, None], sin[:, None])
             sim_mid = rotate_z(self._sim_features[..., 3:] - own_xy[:, None], cos[:, None], sin[:, None])
             sim_obs = torch.cat((sim_rel, sim_mid), dim=-1) / self.L_sim[:, None, None]
+            root_state = torch.empty(W, ROOT_STATE_DIM, device=self.device)
+            for columns, value in (
+                (ROOT_HEIGHT, root_pos[a][:, 2:3]), (ROOT_X_AXIS, x_axis), (ROOT_Z_AXIS, z_axis),
+                (ROOT_LINEAR_VELOCITY, lin), (ROOT_ANGULAR_VELOCITY, ang),
+            ):
+                root_state[:, columns] = value
             obs.append(
                 torch.cat(
                     (
-                        root_pos[a][:, 2:3],
-                        x_axis,
-                        z_axis,
-                        lin,
-                        ang,
+                        root_state,
                         joint_pos,
                         joint_vel,
                         partner_pos,

@@ -256,6 +256,20 @@ def test_observations_have_the_declared_shapes_and_are_finite(env):
     assert env.action_dims == (63, 63)
 
 
+def test_the_root_state_columns_hold_what_they_are_named_for(mixed_env):
+    from buddy_warp.env import ROOT_HEIGHT, ROOT_LINEAR_VELOCITY, ROOT_X_AXIS, ROOT_Z_AXIS
+
+    obs = mixed_env.reset()
+    body_q = mixed_env._views["state_0"][0]
+    for a, slot in enumerate(mixed_env.slots):
+        own = obs["agent"][a]
+        np.testing.assert_allclose(own[:, ROOT_HEIGHT].squeeze(1), body_q[:, slot.root_body, 2], atol=1e-6)
+        # standing, in its own heading frame: the body's x axis points ahead, its z axis up
+        np.testing.assert_allclose(own[:, ROOT_Z_AXIS][:, 2], 1.0, atol=0.05)
+        np.testing.assert_allclose(own[:, ROOT_X_AXIS][:, 1], 0.0, atol=0.05)
+        assert torch.isfinite(own[:, ROOT_LINEAR_VELOCITY]).all()
+
+
 def test_done_at_the_episode_length_is_a_time_out_not_a_termination(env):
     env.reset()
     steps = int(round(EPISODE_SECONDS * 60))

@@ -30,17 +30,16 @@ import numpy as np
 import torch
 
 from buddy_warp.clip import InteractionClip
-from buddy_warp.env import InteractionEnv
+from buddy_warp.env import ROOT_ANGULAR_VELOCITY, ROOT_LINEAR_VELOCITY, ROOT_Z_AXIS, InteractionEnv
 from buddy_warp.quat import quat_rotate, rotate_z, yaw_of
 from buddy_warp.retarget import retarget_targets
 from buddy_warp.rl.imitation import proprioceptive_dims
 
 WRISTS = ("l_wrist", "r_wrist")
-# columns of an agent's observation (``buddy_warp.env``'s layout: root height, the root's x and z
-# axes, its linear then angular velocity, all in the heading frame)
-UP_Z = 6
-PLANAR_VELOCITY = slice(7, 9)
-YAW_RATE = 12
+# the observation columns the command reward reads, all in the heading frame
+UP_Z = ROOT_Z_AXIS.start + 2
+PLANAR_VELOCITY = slice(ROOT_LINEAR_VELOCITY.start, ROOT_LINEAR_VELOCITY.start + 2)
+YAW_RATE = ROOT_ANGULAR_VELOCITY.start + 2
 
 
 @dataclass(frozen=True)

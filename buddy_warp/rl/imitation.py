@@ -19,14 +19,14 @@ from __future__ import annotations
 import torch
 
 from buddy_warp.embodiments import ROOT_COORDS
-from buddy_warp.env import InteractionEnv
+from buddy_warp.env import ROOT_STATE_DIM, InteractionEnv
 from buddy_warp.quat import rotate_z, yaw_of
 
 
 def proprioceptive_dims(env: InteractionEnv) -> tuple[int, int]:
     """Length of the own-body prefix of each agent's observation: root height (1), root rotation
     columns (6), root linear and angular velocity (6), joint positions and velocities (2 x actions)."""
-    return tuple(13 + 2 * a for a in env.action_dims)  # type: ignore[return-value]
+    return tuple(ROOT_STATE_DIM + 2 * a for a in env.action_dims)  # type: ignore[return-value]
 
 
 class MotionImitationTask:
