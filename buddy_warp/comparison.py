@@ -25,7 +25,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from buddy_warp.showcase import DONE, NOT_STARTED, PARTIAL, TRAINED, entry_status, evaluate_command, read_evaluation, stream_command
+from buddy_warp.showcase import (
+    DONE,
+    NOT_STARTED,
+    PARTIAL,
+    TRAINED,
+    budget_arguments,
+    entry_status,
+    evaluate_command,
+    read_evaluation,
+    stream_command,
+)  # fmt: skip
 
 #: the figures a comparison reports, each read from a run's evaluation.json
 FIGURES: tuple[str, ...] = (
@@ -55,17 +65,7 @@ def transfer_command(
     started with)."""
     cmd = [sys.executable, "-m", "train.transfer", "--scene", scene, "--agents", ",".join(agents), "--out", str(folder),
            "--seed", str(seed), *variant.args]  # fmt: skip
-    if resume:
-        cmd.append("--resume")
-    elif iterations is not None:
-        cmd += ["--iterations", str(iterations)]
-    else:
-        cmd += ["--minutes", f"{minutes:g}"]
-    if worlds is not None:
-        cmd += ["--worlds", str(worlds)]
-    if eval_episodes is not None:
-        cmd += ["--eval-episodes", str(eval_episodes)]
-    return cmd
+    return cmd + budget_arguments(resume, minutes, iterations, worlds, eval_episodes)
 
 
 def run_comparison(

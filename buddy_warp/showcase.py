@@ -197,18 +197,21 @@ def transfer_command(
     budget, so it finishes its own)."""
     cmd = [sys.executable, "-m", "train.transfer", "--scene", entry.scene, "--agents", ",".join(entry.agents),
            "--out", str(folder)]  # fmt: skip
-    if status.state == PARTIAL:
-        cmd.append("--resume")
-        worlds = status.worlds or worlds
-    elif iterations is not None:
-        cmd += ["--iterations", str(iterations)]
-    else:
-        cmd += ["--minutes", f"{minutes:g}"]
+    resume = status.state == PARTIAL
+    return cmd + budget_arguments(resume, minutes, iterations, status.worlds or worlds if resume else worlds, eval_episodes)
+
+
+def budget_arguments(
+    resume: bool, minutes: float | None, iterations: int | None, worlds: int | None, eval_episodes: int | None
+) -> list[str]:
+    """The ``train.transfer`` arguments of a run's budget: ``--resume`` (the run finishes its own),
+    else ``--iterations`` or ``--minutes``; then the worlds and evaluation episodes where given."""
+    args = ["--resume"] if resume else ["--iterations", str(iterations)] if iterations is not None else ["--minutes", f"{minutes:g}"]
     if worlds is not None:
-        cmd += ["--worlds", str(worlds)]
+        args += ["--worlds", str(worlds)]
     if eval_episodes is not None:
-        cmd += ["--eval-episodes", str(eval_episodes)]
-    return cmd
+        args += ["--eval-episodes", str(eval_episodes)]
+    return args
 
 
 def evaluate_command(folder: Path, eval_episodes: int | None = None) -> list[str]:
