@@ -75,14 +75,19 @@ BUFFER_CHECK_INTERVAL = 100
 Obs = dict  # {"agent": [Tensor [W, obs_dims[0]], Tensor [W, obs_dims[1]]], "critic": Tensor [W, critic_obs_dim]}
 
 
-# The root-state columns that open every agent's observation (see the module docstring), in the
-# heading frame; the joint positions and velocities follow them.
-ROOT_HEIGHT = slice(0, 1)
-ROOT_X_AXIS = slice(1, 4)
-ROOT_Z_AXIS = slice(4, 7)
-ROOT_LINEAR_VELOCITY = slice(7, 10)
-ROOT_ANGULAR_VELOCITY = slice(10, 13)
-ROOT_STATE_DIM = 13
+# The root state that opens every agent's observation (see the module docstring), in the heading
+# frame, part by part in order with its width; the joint positions and velocities follow it.
+ROOT_STATE_PARTS: tuple[tuple[str, int], ...] = (
+    ("height", 1), ("x_axis", 3), ("z_axis", 3), ("linear_velocity", 3), ("angular_velocity", 3),
+)  # fmt: skip
+_ROOT_COLUMNS = {name: slice(sum(w for _, w in ROOT_STATE_PARTS[:k]), sum(w for _, w in ROOT_STATE_PARTS[: k + 1]))
+                 for k, (name, _) in enumerate(ROOT_STATE_PARTS)}  # fmt: skip
+ROOT_HEIGHT = _ROOT_COLUMNS["height"]
+ROOT_X_AXIS = _ROOT_COLUMNS["x_axis"]
+ROOT_Z_AXIS = _ROOT_COLUMNS["z_axis"]
+ROOT_LINEAR_VELOCITY = _ROOT_COLUMNS["linear_velocity"]
+ROOT_ANGULAR_VELOCITY = _ROOT_COLUMNS["angular_velocity"]
+ROOT_STATE_DIM = sum(w for _, w in ROOT_STATE_PARTS)
 
 
 @dataclass(frozen=True)
@@ -757,16 +762,12 @@ class InteractionEnv:
             sim_rel = rotate_z(self._sim_features[..., :3], cos[:, None], sin[:, None])
             sim_mid = rotate_z(self._sim_features[..., 3:] - own_xy[:, None], cos[:, None], sin[:, None])
             sim_obs = torch.cat((sim_rel, sim_mid), dim=-1) / self.L_sim[:, None, None]
-            root_state = torch.empty(W, ROOT_STATE_DIM, device=self.device)
-            for columns, value in (
-                (ROOT_HEIGHT, root_pos[a][:, 2:3]), (ROOT_X_AXIS, x_axis), (ROOT_Z_AXIS, z_axis),
-                (ROOT_LINEAR_VELOCITY, lin), (ROOT_ANGULAR_VELOCITY, ang),
-            ):
-                root_state[:, columns] = value
+            root_state = {"height": root_pos[a][:, 2:3], "x_axis": x_axis, "z_axis": z_axis, "linear_velocity": lin,
+                          "angular_velocity": ang}  # fmt: skip
             obs.append(
                 torch.cat(
                     (
-                        root_state,
+                        *(root_state[name] for name, _ in ROOT_STATE_PARTS),
                         joint_pos,
                         joint_vel,
                         partner_pos,
