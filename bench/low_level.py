@@ -1,7 +1,7 @@
 """Does the pretrained low level pay? Transfer from it against transfer from scratch, at an equal
 budget, over seeds (``buddy_warp.comparison``).
 
-    python -m bench.low_level --agents go2ar,go2ar --scenes circling sparring --seeds 3 --iterations 80
+    python -m bench.low_level --agents go2ar,go2ar --scenes circling sparring --seeds 3 --iterations 50
 
 Each (scene, variant, seed) is one ``train.transfer`` run under ``--out`` (resumable: run the same
 command again to go on), evaluated like any run. After each run the table of mean ± spread (per
@@ -17,7 +17,6 @@ from pathlib import Path
 
 from buddy_warp import comparison, pipeline
 from buddy_warp.atomic import write_text_atomic
-from buddy_warp.embodiments import EMBODIMENT_NAMES
 from buddy_warp.errors import BuddyError, report_errors
 from buddy_warp.pipeline import check_budget
 from scenes import SCENE_NAMES
@@ -43,17 +42,12 @@ def build_parser() -> argparse.ArgumentParser:
 @report_errors
 def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
-    agents = tuple(a.strip() for a in args.agents.split(","))
-    if len(agents) != 2:
-        raise BuddyError(f"--agents needs two embodiments 'A,B', got {args.agents!r}")
+    agents = pipeline.parse_agents(args.agents, ("go2ar", "go2ar"))
     unknown = [s for s in args.scenes if s not in SCENE_NAMES]
     if unknown:
         raise BuddyError(f"unknown scene {unknown[0]!r} (known: {', '.join(SCENE_NAMES)})")
     if args.seeds < 1:
         raise BuddyError(f"--seeds {args.seeds}: need at least one seed")
-    unknown = [a for a in agents if a not in EMBODIMENT_NAMES]
-    if unknown:
-        raise BuddyError(f"unknown body {unknown[0]!r} (known: {', '.join(EMBODIMENT_NAMES)})")
     minutes = 20.0 if args.minutes is None and args.iterations is None else args.minutes
     check_budget(1 if args.worlds is None else args.worlds, minutes, args.iterations)
     pretrained = args.pretrained or ",".join(str(pipeline.default_pretrained_path(a)) for a in agents)
