@@ -234,8 +234,8 @@ def _humanoid(name: str, scale: float, mass: float, description: str) -> Embodim
         action_scale={"default": 1.0},
         mjcf=functools.partial(humanoid_mjcf, scale, mass),
         humanoid_scale=scale,
-        # Standing in the neutral pose is open-loop: white noise of 0.05 rad on every joint target
-        # topples it within seconds, 0.37 (the policy's default) within half a second.
+        # Standing in the neutral pose is open loop, so the policy's default exploration noise
+        # topples the body before an episode lasts long enough to learn balance (docs/results.md).
         exploration_std=0.05,
     )
 
