@@ -7,7 +7,9 @@ four-edge graph (the root edge, both wrists, the head): 5 warm-up steps, then ``
 policy steps (each ``decimation`` sim steps). Each row also times the physics alone (the
 ``decimation`` solver steps of a policy step; on CUDA captured as Newton's examples capture them)
 and gives the step's fraction of that physics-only rate; on CUDA also the step launched kernel by
-kernel (``uncaptured``; the default replays it as a CUDA graph). A size that fails (out of memory, say)
+kernel (``uncaptured``; the default replays it as a CUDA graph). ``torch ops/step``: the torch
+operations one step runs besides the physics and the Warp kernels (views left out), each a kernel
+launch on a GPU, counted on the uncaptured step. A size that fails (out of memory, say)
 is reported as an error row and the others still run. ``bench.sim`` times the bare physics batch.
 """
 
@@ -69,6 +71,26 @@ def physics_only_seconds(env, warmup: int, steps: int) -> float:
     return (time.perf_counter() - start) * env.decimation / sim_steps
 
 
+def torch_ops_per_step(env, steps: int = 3) -> float:
+    """Mean number of torch operations (views left out) in one uncaptured ``env.step``."""
+    import torch
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class Count(TorchDispatchMode):
+        ops = 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            view = any(r.alias_info is not None and not r.alias_info.is_write for r in func._schema.returns)
+            self.ops += not view
+            return func(*args, **(kwargs or {}))
+
+    zero = [torch.zeros(env.num_worlds, n, device=env.device) for n in env.action_dims]
+    with Count() as count:
+        for _ in range(steps):
+            env.step(zero)
+    return count.ops / steps
+
+
 def env_rate(agents: tuple[str, str], eig, worlds: int, steps: int, device: str) -> dict:
     from buddy_warp.env import InteractionEnv
 
@@ -86,6 +108,7 @@ def env_rate(agents: tuple[str, str], eig, worlds: int, steps: int, device: str)
         plain = InteractionEnv(agents=agents, eig=eig, num_worlds=worlds, device=device, capture=False)
         plain.reset()
         row["uncaptured_policy_steps_per_s"] = worlds * steps / time_env_steps(plain, 5, steps)
+    row["torch_ops_per_step"] = torch_ops_per_step(plain)
     physics = worlds * steps / physics_only_seconds(plain, 5, steps)
     row["physics_only_policy_steps_per_s"] = physics
     row["fraction_of_physics_only"] = row["policy_steps_per_s"] / physics
@@ -107,7 +130,9 @@ def main(argv: list[str] | None = None) -> int:
     eig = four_edge_graph()
     head = {"device": args.device, "card": device_card(args.device), "steps": args.steps}
     rows = []
-    print(f"{'agents':<22} {'N':>6} {'policy steps/s':>15} {'sim world-steps/s':>18} {'uncaptured':>11} {'physics only':>13}")
+    columns = (("uncaptured_policy_steps_per_s", "uncaptured", 11), ("physics_only_policy_steps_per_s", "physics only", 13),
+               ("torch_ops_per_step", "torch ops/step", 15))
+    print(f"{'agents':<22} {'N':>6} {'policy steps/s':>15} {'sim world-steps/s':>18}" + "".join(f" {t:>{w}}" for _, t, w in columns))
     for agents in pairs:
         for n in args.worlds:
             row = {"agents": list(agents), "worlds": n, "device": args.device}
@@ -115,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
                 row.update(env_rate(agents, eig, n, args.steps, args.device))
                 extra = "".join(
                     f" {row[k]:>{w}.0f}" if k in row else f" {'-':>{w}}"
-                    for k, w in (("uncaptured_policy_steps_per_s", 11), ("physics_only_policy_steps_per_s", 13))
+                    for k, _, w in columns
                 )
                 print(f"{','.join(agents):<22} {n:>6} {row['policy_steps_per_s']:>15.0f} {row['world_sim_steps_per_s']:>18.0f}{extra}", flush=True)
             except (RuntimeError, MemoryError) as e:  # one size failing leaves the others

@@ -59,7 +59,7 @@ from buddy_warp.eig import EmbeddedGraph
 from buddy_warp.embodiments import ROOT_COORDS, Embodiment, correspond, get_embodiment
 from buddy_warp.errors import BuddyError
 from buddy_warp.mujoco_c import PHYSICS
-from buddy_warp.quat import person_heading, quat_mul, quat_rotate, rotate_z, yaw_of, yaw_quat
+from buddy_warp.quat import person_heading, quat_rotate, yaw_of, yaw_rotate
 from buddy_warp.retarget import body_scale, human_morphology_length
 from buddy_warp.skeleton import JOINT_INDEX, NUM_JOINTS
 from buddy_warp.solver_buffers import BufferMonitor
@@ -361,8 +361,9 @@ class InteractionEnv:
         self._fk_mask = torch.zeros(2 * W, dtype=torch.bool, device=self.device)
         self._solver_mask = torch.zeros(W + 1, dtype=torch.bool, device=self.device)
         self._fk_mask_wp = wp.from_torch(self._fk_mask, dtype=wp.bool)
-        self._x_axis = torch.tensor([1.0, 0.0, 0.0], device=self.device).expand(W, 3)
-        self._z_axis = torch.tensor([0.0, 0.0, 1.0], device=self.device).expand(W, 3)
+        self._root_axes = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], device=self.device).expand(W, 2, 3)  # body x, z
+        self._zero_w = torch.zeros(W, device=self.device)
+        self._one_w = torch.ones(W, device=self.device)
         self._solver_mask_wp = wp.from_torch(self._solver_mask, dtype=wp.bool)
 
     def _setup_reference(self) -> None:
@@ -541,7 +542,7 @@ class InteractionEnv:
                 part = 1 + 3 * a
                 yaw = self.ref_heading[start, a] + self._uniform(part + 1, noise_scale.yaw)[:, 0]
                 new_q[:, 0:2] = pelvis[:, :2] * self.align_scale[a] + self._uniform(part, noise_scale.xy)
-                new_q[:, 3:7] = quat_mul(yaw_quat(yaw), new_q[:, 3:7])
+                new_q[:, 3:7] = yaw_rotate(new_q[:, 3:7], yaw)
             if noise_scale.joint > 0:
                 jitter = self._uniform(3 + 3 * a, noise_scale.joint) * p["position"]
                 new_q[:, ROOT_COORDS:] = torch.clamp(new_q[:, ROOT_COORDS:] + jitter, p["lower"], p["upper"])
@@ -720,6 +721,10 @@ class InteractionEnv:
 
     # ------------------------------------------------------------------ observation
 
+    def _mid_offset(self, xy: torch.Tensor) -> torch.Tensor:
+        """[W, 3] -> [W, 6]: zero for an edge feature's relative part, ``xy`` for its midpoint."""
+        return torch.cat((torch.zeros_like(xy), xy), dim=1)
+
     def _observe(self) -> Obs:
         body_q, body_qd, q, qd = self._views["state_0"]
         W = self.num_worlds
@@ -734,34 +739,41 @@ class InteractionEnv:
         ref = self.ref_features[future]  # [W, F, k, 6]
         roots = [slot.root_body for slot in self.slots]
         root_pos = [body_q[:, r, :3] for r in roots]
-        root_rot = [body_q[:, r, 3:7] for r in roots]
-        yaw = [yaw_of(r) for r in root_rot]
+        yaw = [yaw_of(body_q[:, r, 3:7]) for r in roots]
         remaining = (1.0 - self.steps.to(torch.float32) / self.episode_length.to(torch.float32))[:, None]
+        inv_ref, inv_sim = 1.0 / self.L_ref, 1.0 / self.L_sim
+        n_ref = ref.shape[1] * ref.shape[2] * 2  # vectors of the reference features: (relative, midpoint) per edge
         obs = []
         for a, slot in enumerate(self.slots):
             p = self._per_agent[a]
             b = 1 - a
-            cos, sin = torch.cos(-yaw[a]), torch.sin(-yaw[a])
-            local_rot = quat_mul(yaw_quat(-yaw[a]), root_rot[a])
-            x_axis = quat_rotate(local_rot, self._x_axis)
-            z_axis = quat_rotate(local_rot, self._z_axis)
-            lin = rotate_z(body_qd[:, roots[a], :3], cos, sin)
-            ang = rotate_z(body_qd[:, roots[a], 3:6], cos, sin)
+            own_xy = torch.cat((root_pos[a][:, :2], self._zero_w[:, None]), dim=1)
+            # every vector the agent sees in its heading frame, rotated by one batched product with
+            # Rz(-yaw) (transposed, for row vectors): the root's world x and z axes, its linear and
+            # angular velocity, the partner's root relative to the own xy (z: the partner's height)
+            # and velocity, then the reference's and the simulation's edge features; the reference in
+            # its own units (/ L_ref), its midpoint relative to the own root in ours (/ L_sim): both
+            # then in the normalised frame the reward compares them in
+            vectors = torch.cat(
+                (
+                    quat_rotate(body_q[:, roots[a], None, 3:7].expand(W, 2, 4), self._root_axes),
+                    body_qd[:, roots[a], :6].reshape(W, 2, 3),
+                    torch.stack((root_pos[b] - own_xy, body_qd[:, roots[b], :3]), dim=1),
+                    (ref * inv_ref[:, None, None, None] - self._mid_offset(own_xy * inv_sim[:, None])[:, None, None]).reshape(W, n_ref, 3),
+                    (self._sim_features - self._mid_offset(own_xy)[:, None]).reshape(W, -1, 3),
+                ),
+                dim=1,
+            )
+            c, s = torch.cos(yaw[a]), torch.sin(yaw[a])  # Rz(-yaw)^T = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+            zero, one = self._zero_w, self._one_w
+            rotation_t = torch.stack((c, -s, zero, s, c, zero, zero, zero, one), dim=1).view(W, 3, 3)
+            local = torch.bmm(vectors, rotation_t)
+            x_axis, z_axis, lin, ang, partner_pos, partner_vel = local[:, :6].unbind(1)
+            ref_obs = local[:, 6 : 6 + n_ref].reshape(W, -1)
+            sim_obs = local[:, 6 + n_ref :].reshape(W, -1) * inv_sim[:, None]
             joint_pos = (q[:, slot.joint_coords] - p["neutral_q"][ROOT_COORDS:]) * p["position"]
             joint_vel = qd[:, slot.joint_dofs]
-            own_xy = torch.cat((root_pos[a][:, :2], torch.zeros(W, 1, device=self.device)), dim=1)
-            partner_pos = rotate_z(root_pos[b] - own_xy, cos, sin)  # xy relative, z the partner's height
             rel_yaw = yaw[b] - yaw[a]
-            partner_vel = rotate_z(body_qd[:, roots[b], :3], cos, sin)
-            # the reference in its own units (/ L_ref), the midpoint relative to own root in ours (/ L_sim):
-            # both are then in the normalised frame the reward compares them in
-            inv_ref, inv_sim = 1.0 / self.L_ref[:, None, None, None], 1.0 / self.L_sim[:, None, None, None]
-            ref_rel = rotate_z(ref[..., :3] * inv_ref, cos[:, None, None], sin[:, None, None])
-            ref_mid = rotate_z(ref[..., 3:] * inv_ref - own_xy[:, None, None] * inv_sim, cos[:, None, None], sin[:, None, None])
-            ref_obs = torch.cat((ref_rel, ref_mid), dim=-1)
-            sim_rel = rotate_z(self._sim_features[..., :3], cos[:, None], sin[:, None])
-            sim_mid = rotate_z(self._sim_features[..., 3:] - own_xy[:, None], cos[:, None], sin[:, None])
-            sim_obs = torch.cat((sim_rel, sim_mid), dim=-1) / self.L_sim[:, None, None]
             root_state = {"height": root_pos[a][:, 2:3], "x_axis": x_axis, "z_axis": z_axis, "linear_velocity": lin,
                           "angular_velocity": ang}  # fmt: skip
             obs.append(
@@ -773,8 +785,8 @@ class InteractionEnv:
                         partner_pos,
                         torch.stack((torch.cos(rel_yaw), torch.sin(rel_yaw)), dim=1),
                         partner_vel,
-                        ref_obs.reshape(W, -1),
-                        sim_obs.reshape(W, -1),
+                        ref_obs,
+                        sim_obs,
                         remaining,
                     ),
                     dim=1,

@@ -74,6 +74,18 @@ def yaw_quat(yaw: Array) -> Array:
     return _stack([zero, zero, s, c], s)
 
 
+def yaw_rotate(q: Array, yaw: Array) -> Array:
+    """``quat_mul(yaw_quat(yaw), q)``: unit quaternions q [..., 4] turned about +Z by ``yaw`` [...].
+
+    The product with a pure yaw in closed form, c q + s (-y, x, w, -z) for the half angle's cos and
+    sin, in a third of the element-wise operations of the general product: the environment's
+    resets run it every step.
+    """
+    s, c = _sin_cos(0.5 * yaw)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return c[..., None] * q + s[..., None] * _stack([-y, x, w, -z], q)
+
+
 def yaw_of(q: Array) -> Array:
     """Heading angle [...] of the body x axis of rotations q [..., 4] (0 faces +X)."""
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]

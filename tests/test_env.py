@@ -8,6 +8,7 @@ solver's kernels compile once), plus one small mixed pair (humanoid with Stretch
 
 from __future__ import annotations
 
+import kernel_references as ref_impl
 import numpy as np
 import pytest
 import torch
@@ -270,6 +271,66 @@ def test_the_root_state_columns_hold_what_they_are_named_for(mixed_env):
         assert torch.isfinite(own[:, ROOT_LINEAR_VELOCITY]).all()
 
 
+def test_the_observation_matches_a_float64_reference_in_each_agents_heading_frame(mixed_env):
+    from buddy_warp.embodiments import ROOT_COORDS
+    from buddy_warp.env import ROOT_STATE_PARTS
+
+    env = mixed_env
+    env.reset()
+    g = torch.Generator().manual_seed(4)
+    for _ in range(5):
+        env.step([torch.rand(env.num_worlds, n, generator=g) * 2 - 1 for n in env.action_dims])
+    obs = env._observe()
+    body_q, body_qd, q, qd = (v.double().numpy() for v in env._views["state_0"])
+    sim = env._sim_features.double().numpy()  # [W, k, 6], the feature kernel's own tests cover it
+    future = np.minimum(env.frame.long().numpy()[:, None] + env._future.numpy(), env.num_frames - 1)
+    ref = env.ref_features.double().numpy()[future]  # [W, F, k, 6]
+    L_ref, L_sim = env.L_ref.double().numpy(), env.L_sim.double().numpy()
+    remaining = 1.0 - env.steps.double().numpy() / env.episode_length.double().numpy()
+    roots = [slot.root_body for slot in env.slots]
+    rot = [ref_impl.quaternion_matrix(body_q[:, r, 3:7]) for r in roots]
+    yaw = [np.arctan2(m[:, 1, 0], m[:, 0, 0]) for m in rot]
+    for a, slot in enumerate(env.slots):
+        b = 1 - a
+        c, s = np.cos(-yaw[a]), np.sin(-yaw[a])
+        heading = np.zeros((env.num_worlds, 3, 3))
+        heading[:, 0, 0], heading[:, 0, 1], heading[:, 1, 0], heading[:, 1, 1], heading[:, 2, 2] = c, -s, s, c, 1.0
+
+        def local(v, m=heading):  # world vectors [W, ..., 3] into the heading frame
+            return np.einsum("wij,w...j->w...i", m, v)
+
+        own = body_q[:, roots[a], :3].copy()
+        own[:, 2] = 0.0
+        p = {k: v.double().numpy() for k, v in env._per_agent[a].items() if isinstance(v, torch.Tensor)}
+        root_state = {
+            "height": body_q[:, roots[a], 2:3],
+            "x_axis": local(rot[a][:, :, 0]),
+            "z_axis": local(rot[a][:, :, 2]),
+            "linear_velocity": local(body_qd[:, roots[a], :3]),
+            "angular_velocity": local(body_qd[:, roots[a], 3:6]),
+        }
+        ref_rel = local(ref[..., :3] / L_ref[:, None, None, None])
+        ref_mid = local(ref[..., 3:] / L_ref[:, None, None, None] - own[:, None, None] / L_sim[:, None, None, None])
+        sim_rel = local(sim[..., :3]) / L_sim[:, None, None]
+        sim_mid = local(sim[..., 3:] - own[:, None]) / L_sim[:, None, None]
+        expected = np.concatenate(
+            [root_state[name] for name, _ in ROOT_STATE_PARTS]
+            + [
+                (q[:, slot.joint_coords] - p["neutral_q"][ROOT_COORDS:]) * p["position"],
+                qd[:, slot.joint_dofs],
+                local(body_q[:, roots[b], :3] - own),
+                np.stack([np.cos(yaw[b] - yaw[a]), np.sin(yaw[b] - yaw[a])], 1),
+                local(body_qd[:, roots[b], :3]),
+                np.concatenate([ref_rel, ref_mid], -1).reshape(env.num_worlds, -1),
+                np.concatenate([sim_rel, sim_mid], -1).reshape(env.num_worlds, -1),
+                remaining[:, None],
+            ],
+            axis=1,
+        )
+        np.testing.assert_allclose(obs["agent"][a].numpy(), expected, rtol=1e-5, atol=2e-5)
+    np.testing.assert_array_equal(obs["critic"].numpy(), torch.cat(obs["agent"], 1).numpy())
+
+
 def test_done_at_the_episode_length_is_a_time_out_not_a_termination(env):
     env.reset()
     steps = int(round(EPISODE_SECONDS * 60))
@@ -371,6 +432,19 @@ def test_env_benchmark_writes_its_rows(tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
         bench_env.main(["--agents", "stretch,dog"])
     assert stop.value.code == 2 and "unknown embodiment 'dog'" in capsys.readouterr().err
+
+
+def test_the_env_benchmark_counts_torch_operations_but_not_views():
+    from bench.env import torch_ops_per_step
+
+    class TwoOps:  # an add and an in-place multiply per step, around three views
+        num_worlds, device, action_dims = 3, "cpu", (2,)
+
+        def step(self, actions):
+            x = actions[0].view(-1)[1:].unsqueeze(0) + 1.0
+            x.mul_(2.0).t()
+
+    assert torch_ops_per_step(TwoOps(), steps=4) == 2.0
 
 
 # ----------------------------------------------------------------------------- EnvConfig

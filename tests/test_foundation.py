@@ -5,8 +5,10 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import kernel_references as ref
 import numpy as np
 import pytest
+import torch
 
 from buddy_warp import skeleton as sk
 from buddy_warp.atomic import atomic_path
@@ -75,6 +77,23 @@ def test_axis_angle_matches_rotation_matrix_properties():
     np.testing.assert_allclose(np.einsum("nij,nj->ni", R, v), v, atol=1e-12)  # the axis is fixed
     angle = np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1))
     np.testing.assert_allclose(angle, np.minimum(np.linalg.norm(v, axis=1) % (2 * np.pi), 2 * np.pi - np.linalg.norm(v, axis=1) % (2 * np.pi)), atol=1e-9)
+
+
+def test_yaw_rotate_turns_a_rotation_about_z_in_numpy_and_torch():
+    from buddy_warp.quat import quat_mul, yaw_quat, yaw_rotate
+
+    rng = np.random.default_rng(2)
+    q = ref.random_unit_quaternions(rng, 64).reshape(8, 8, 4)
+    yaw = rng.uniform(-4.0, 4.0, size=(8, 8))
+    c, s = np.cos(yaw), np.sin(yaw)
+    turn = np.zeros((8, 8, 3, 3))
+    turn[..., 0, 0], turn[..., 0, 1], turn[..., 1, 0], turn[..., 1, 1], turn[..., 2, 2] = c, -s, s, c, 1.0
+    expected = turn @ ref.quaternion_matrix(q)
+    np.testing.assert_allclose(ref.quaternion_matrix(yaw_rotate(q, yaw)), expected, atol=1e-12)
+    got = yaw_rotate(torch.tensor(q, dtype=torch.float32), torch.tensor(yaw, dtype=torch.float32))
+    assert isinstance(got, torch.Tensor) and got.dtype == torch.float32
+    np.testing.assert_allclose(ref.quaternion_matrix(got.double().numpy()), expected, atol=1e-5)
+    np.testing.assert_allclose(yaw_rotate(q, yaw), quat_mul(yaw_quat(yaw), q), atol=1e-12)
 
 
 def _clip(T: int = 5, seed: int = 0) -> InteractionClip:
