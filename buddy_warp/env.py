@@ -549,7 +549,10 @@ class InteractionEnv:
             q[:, c0:c1] = torch.where(mask[:, None], new_q, q[:, c0:c1])
             qd[:, slot.dof_offset : slot.dof_offset + slot.dof_count].masked_fill_(mask[:, None], 0.0)
         # a fresh episode starts from zero action: targets at the neutral pose, wheels still
-        self._apply_actions([torch.zeros(W, n, device=self.device) for n in self.action_dims], mask)
+        for a, slot in enumerate(self.slots):
+            zero_action_q = self._per_agent[a]["offset"]
+            self.target_q[:, slot.joint_coords] = torch.where(mask[:, None], zero_action_q, self.target_q[:, slot.joint_coords])
+            self.target_qd[:, slot.joint_dofs] = self.target_qd[:, slot.joint_dofs].masked_fill(mask[:, None], 0.0)
         self._fk_mask.copy_(mask[:, None].expand(W, 2).reshape(-1))
         self._solver_mask[:W].copy_(mask)
         newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._fk_mask_wp)
@@ -558,19 +561,13 @@ class InteractionEnv:
 
     # ------------------------------------------------------------------ stepping
 
-    def _apply_actions(self, actions: list[torch.Tensor], mask: torch.Tensor | None = None) -> None:
-        """Map actions in [-1, 1] (agent a: [W, action_dims[a]]) to PD targets (only where ``mask`` [W])."""
+    def _apply_actions(self, actions: list[torch.Tensor]) -> None:
+        """Map actions in [-1, 1] (agent a: [W, action_dims[a]]) to PD targets."""
         for a, slot in enumerate(self.slots):
             p = self._per_agent[a]
             act = actions[a].to(self.device, torch.float32).clamp(-1.0, 1.0) * p["scale"]
-            target_q = p["offset"] + act * p["position"]
-            target_qd = act * p["velocity"]
-            if mask is None:
-                self.target_q[:, slot.joint_coords] = target_q
-                self.target_qd[:, slot.joint_dofs] = target_qd
-            else:
-                self.target_q[:, slot.joint_coords] = torch.where(mask[:, None], target_q, self.target_q[:, slot.joint_coords])
-                self.target_qd[:, slot.joint_dofs] = torch.where(mask[:, None], target_qd, self.target_qd[:, slot.joint_dofs])
+            self.target_q[:, slot.joint_coords] = p["offset"] + act * p["position"]
+            self.target_qd[:, slot.joint_dofs] = act * p["velocity"]
 
     def _apply_joint_targets(self, targets: list[torch.Tensor]) -> None:
         """Set PD targets from full joint coordinates (agent a: [W, coords_a], free root ignored). A
@@ -739,7 +736,7 @@ class InteractionEnv:
         ref = self.ref_features[future]  # [W, F, k, 6]
         roots = [slot.root_body for slot in self.slots]
         root_pos = [body_q[:, r, :3] for r in roots]
-        yaw = [yaw_of(body_q[:, r, 3:7]) for r in roots]
+        yaw = yaw_of(body_q[:, roots, 3:7]).unbind(1)  # both roots' headings in one pass
         remaining = (1.0 - self.steps.to(torch.float32) / self.episode_length.to(torch.float32))[:, None]
         inv_ref, inv_sim = 1.0 / self.L_ref, 1.0 / self.L_sim
         n_ref = ref.shape[1] * ref.shape[2] * 2  # vectors of the reference features: (relative, midpoint) per edge
