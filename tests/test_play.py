@@ -9,6 +9,7 @@ scene (the rendering and the wiring are under test, not what was learned).
 from __future__ import annotations
 
 import json
+import os
 import re
 import select
 import signal
@@ -196,11 +197,24 @@ def start_play(argv: list[str], stderr_path: Path) -> subprocess.Popen:
     """``python -m train.play`` in its own process, stderr into ``stderr_path``, with Ctrl-C delivered
     as to a foreground command (a process started in the background may inherit SIGINT ignored)."""
     with open(stderr_path, "w") as stderr:
+        # faulthandler: a process that hangs dumps every thread's stack on SIGABRT (see exit_after_ctrl_c)
         return subprocess.Popen(
             [sys.executable, "-m", "train.play", *argv],
-            cwd=REPO, stdout=subprocess.PIPE, stderr=stderr, text=True,
+            cwd=REPO, stdout=subprocess.PIPE, stderr=stderr, text=True, env={**os.environ, "PYTHONFAULTHANDLER": "1"},
             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
         )  # fmt: skip
+
+
+def exit_after_ctrl_c(proc: subprocess.Popen, stderr_path: Path, timeout: float = 60.0) -> None:
+    """Ctrl-C ``proc`` and wait for it to exit; one that hangs is aborted, and the test fails with
+    the stacks its threads were in (its stderr)."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        proc.wait(timeout=30)
+        raise AssertionError(f"train.play did not exit within {timeout:g} s of Ctrl-C; its stacks:\n{stderr_path.read_text()}") from None
 
 
 def stop(proc: subprocess.Popen) -> None:
@@ -291,8 +305,7 @@ def test_page_shows_the_bodies_and_the_ghosts_in_a_headless_browser(tiny_run, tm
                     time.sleep(1.0)
             finally:
                 browser.close()
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=60)
+        exit_after_ctrl_c(proc, tmp_path / "stderr.txt")
     finally:
         stop(proc)
     assert not lacks, f"the page does not show {'; '.join(lacks)}: see {shot}"
