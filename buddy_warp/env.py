@@ -364,6 +364,8 @@ class InteractionEnv:
         self._root_axes = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], device=self.device).expand(W, 2, 3)  # body x, z
         self._zero_w = torch.zeros(W, device=self.device)
         self._one_w = torch.ones(W, device=self.device)
+        # built once: indexing with a Python list inside the step would copy it to the device there
+        self._root_index = torch.tensor([slot.root_body for slot in self.slots], device=self.device)
         self._solver_mask_wp = wp.from_torch(self._solver_mask, dtype=wp.bool)
 
     def _setup_reference(self) -> None:
@@ -736,7 +738,7 @@ class InteractionEnv:
         ref = self.ref_features[future]  # [W, F, k, 6]
         roots = [slot.root_body for slot in self.slots]
         root_pos = [body_q[:, r, :3] for r in roots]
-        yaw = yaw_of(body_q[:, roots, 3:7]).unbind(1)  # both roots' headings in one pass
+        yaw = yaw_of(body_q[:, self._root_index, 3:7]).unbind(1)  # both roots' headings in one pass
         remaining = (1.0 - self.steps.to(torch.float32) / self.episode_length.to(torch.float32))[:, None]
         inv_ref, inv_sim = 1.0 / self.L_ref, 1.0 / self.L_sim
         n_ref = ref.shape[1] * ref.shape[2] * 2  # vectors of the reference features: (relative, midpoint) per edge

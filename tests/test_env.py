@@ -642,3 +642,29 @@ def test_the_configured_fraction_of_resets_starts_at_the_first_frame():
     assert 0.18 < at_first < 0.32  # 100 of 400 expected; binomial sd 0.022
     with pytest.raises(BuddyError, match="first_frame_starts: must be <= 1"):
         EnvConfig(first_frame_starts=1.5)
+
+
+def test_the_captured_step_makes_no_tensor_from_host_data(mixed_env):
+    """A CUDA graph cannot capture a host-to-device copy: a tensor made from a Python list or
+    number inside the step (``aten.lift_fresh``, e.g. indexing with a list) breaks the capture on
+    the GPU, so the step function the env captures is checked on the CPU for any such tensor."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class FreshTensors(TorchDispatchMode):
+        def __init__(self) -> None:
+            super().__init__()
+            self.made: list[str] = []
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            if func is torch.ops.aten.lift_fresh.default:
+                self.made.append(f"{tuple(args[0].shape)} {args[0].dtype}")
+            return func(*args, **(kwargs or {}))
+
+    for kind, graph in mixed_env._steps.items():
+        with FreshTensors() as mode:
+            graph.fn()
+        assert mode.made == [], f"the {kind} step makes tensors from host data: {mode.made}"
+    # the check sees one: the same mode flags indexing with a list
+    with FreshTensors() as mode:
+        mixed_env.body_q[:, [0, 1]]
+    assert len(mode.made) == 1
