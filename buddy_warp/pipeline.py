@@ -157,7 +157,8 @@ def pretrained_paths(spec: str | None, agents: tuple[str, str]) -> dict[str, Pat
 
 def load_pretrained_low_levels(policy: HierarchicalActorCritic, paths: dict[str, Path]) -> list[str]:
     """Load each morphology's pretrained low level (parameters, log-std, observation statistics)
-    where its file exists; returns one line per morphology saying what happened."""
+    where its file exists; returns one line per morphology saying what happened. Where any was
+    loaded, the high level starts its latents at the centre (``start_latents_at_the_centre``)."""
     lines = []
     for name, low in policy.low_level.items():
         path = paths.get(name)
@@ -172,6 +173,8 @@ def load_pretrained_low_levels(policy: HierarchicalActorCritic, paths: dict[str,
             raise BuddyError(f"{path}: pretrained low level does not fit {name} (observation/action/latent sizes differ)")
         low.load_state_dict(state["low_level"])
         lines.append(f"{name}: loaded pretrained low level {path}")
+    if any("loaded" in line for line in lines):
+        policy.start_latents_at_the_centre()
     return lines
 
 

@@ -184,3 +184,40 @@ def test_pretrain_with_an_unknown_task_or_body_is_one_line_and_exit_2(tmp_path, 
         assert info.value.code == 2
         assert expected in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_imitation_pretraining_ends_with_an_evaluation_of_its_falls(tmp_path, capsys):
+    import json
+
+    from train.pretrain import main
+
+    out = tmp_path / "run"
+    common = ["--agent", "stretch", "--task", "imitation", "--scenes", "handshake", "--out", str(out), "--no-progress"]
+    main([*common, "--worlds", "2", "--iterations", "1", "--eval-worlds", "3", "--eval-seconds", "0.5"])
+    result = json.loads((out / "evaluation.json").read_text())
+    # a wheeled base does not fall: every world plays the whole half second
+    assert (result["worlds"], result["steps"], result["iteration"]) == (3, 30, 1)
+    assert result["falls"] == 0 and result["worlds_without_a_fall"] == 3
+    assert result["mean_time_to_first_fall_s"] == pytest.approx(0.5)
+    assert 0.0 < result["mean_tracking_reward"] <= 1.0
+    assert "evaluation, 3 worlds x 0.5 s on cpu" in capsys.readouterr().out
+    for argv, expected in (
+        (["--agent", "go2ar", "--task", "imitation", "--out", str(out)],
+         "pretraining of stretch on the imitation task, not of --agent go2ar"),
+        (["--agent", "stretch", "--task", "imitation", "--out", str(tmp_path / "none")], "no pretraining run to evaluate"),
+    ):
+        with pytest.raises(SystemExit) as info:
+            main([*argv, "--evaluate"])
+        assert info.value.code == 2 and expected in capsys.readouterr().err
+
+
+def test_the_imitation_evaluation_counts_every_fall_and_the_time_to_the_first():
+    from buddy_warp.rl.imitation import evaluate_imitation
+    from train.pretrain import make_task
+
+    task, policy = make_task("stretch", "imitation", ["handshake"], 2, "cpu", 0)
+    for per_agent in task.env._per_agent:
+        per_agent["fall_height"] = 10.0  # above any root: every step of every world ends in a fall
+    result = evaluate_imitation(task, policy, 5)
+    assert (result["falls"], result["time_outs"], result["worlds_without_a_fall"]) == (10, 0, 0)
+    assert result["mean_time_to_first_fall_s"] == 0.0

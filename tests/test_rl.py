@@ -289,7 +289,19 @@ def test_pretrained_low_level_loads_into_the_transfer_hierarchy_and_the_encoder_
     assert not any(key.startswith("encoder") for key in saved["low_level"])
 
     transfer = HierarchicalActorCritic(("stretch", "go2ar"), (60, 70), (6, 8), 130, low_level_obs_dims=(25, 30))
+    obs = torch.randn(64, 130) * 3
+
+    def pre_activation() -> torch.Tensor:
+        high_in = torch.cat([norm(o) for norm, o in zip(transfer.obs_normalizers, transfer.split_obs(obs))], dim=-1)
+        return transfer.high_level(high_in).detach()
+
+    fresh = pre_activation()
+    assert torch.tanh(fresh).abs().max() > 0.5  # a fresh high level commands arbitrary latents
     lines = load_pretrained_low_levels(transfer, {"stretch": tmp_path / "low_level.pt", "go2ar": tmp_path / "missing.pt"})
+    # ... and from pretrained low levels it starts near the centre of their latent space: the
+    # output layer a hundredth of the fresh one's, no bias
+    torch.testing.assert_close(pre_activation(), 0.01 * (fresh - transfer.high_level[-1].bias.detach()))
+    assert torch.tanh(pre_activation()).abs().max() < 0.1
     assert "loaded" in lines[0] and "from scratch" in lines[1]
     for key, value in pretrained.low.state_dict().items():
         assert torch.equal(transfer.low_level["stretch"].state_dict()[key], value), key
@@ -305,9 +317,9 @@ def test_pretrained_none_trains_every_low_level_from_scratch_and_a_missing_file_
         "stretch": Path("runs/pretrain-stretch/low_level.pt"), "go2ar": Path("runs/pretrain-go2ar/low_level.pt")}  # fmt: skip
     assert pretrained_paths("none", ("stretch", "go2ar")) == {}
     transfer = HierarchicalActorCritic(("stretch", "stretch"), (60, 60), (6, 6), 120, low_level_obs_dims=(25, 25))
-    before = {k: v.clone() for k, v in transfer.low_level["stretch"].state_dict().items()}
+    before = {k: v.clone() for k, v in transfer.state_dict().items()}
     assert load_pretrained_low_levels(transfer, {}) == ["stretch: low level trained from scratch (--pretrained none)"]
-    for key, value in transfer.low_level["stretch"].state_dict().items():
+    for key, value in transfer.state_dict().items():  # the high level too: nothing loaded, nothing changed
         assert torch.equal(value, before[key]), key
     save_low_level(tmp_path / "s.pt", PrivilegedImitationPolicy("stretch", 2, 25, 9, 6, 68), "stretch", iteration=1, tracking=0.0)
     assert pretrained_paths(f"{tmp_path / 's.pt'}", ("stretch", "stretch")) == {"stretch": tmp_path / "s.pt"}

@@ -8,11 +8,15 @@ targets of the retargeted demonstrations, randomised per episode; ``--task imita
 (``buddy_warp.rl.imitation``): the IK-retargeted joint trajectories. The encoder is discarded:
 ``OUT/low_level.pt`` holds the low level alone (parameters, action std, observation statistics),
 which ``train.transfer`` loads and fine-tunes. Checkpoints every iteration, ``--resume`` continues.
+An imitation pretraining ends with an evaluation (``--evaluate`` runs it alone on a finished run, e.g.
+one trained on a GPU, here): the mean action played in fresh worlds, its falls written to
+``OUT/evaluation.json``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -21,7 +25,7 @@ import torch
 
 import scenes
 from buddy_warp import pipeline
-from buddy_warp.atomic import atomic_path
+from buddy_warp.atomic import atomic_path, write_text_atomic
 from buddy_warp.clip import InteractionClip
 from buddy_warp.console import configure_output
 from buddy_warp.embodiments import EMBODIMENT_NAMES
@@ -30,7 +34,7 @@ from buddy_warp.mujoco_c import resolve_physics
 from buddy_warp.retarget import ik_retarget
 from buddy_warp.rl import OnPolicyRunner, PPOConfig, RunnerConfig
 from buddy_warp.rl.commands import CommandTrackingTask
-from buddy_warp.rl.imitation import MotionImitationTask
+from buddy_warp.rl.imitation import MotionImitationTask, evaluate_imitation
 from buddy_warp.rl.modules import PrivilegedImitationPolicy
 from buddy_warp.rl.runner import CHECKPOINT_NAME
 
@@ -83,6 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true")
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--eval-worlds", type=int, default=16, help="worlds of the evaluation after training (imitation task)")
+    p.add_argument("--eval-seconds", type=float, default=20.0, help="seconds each evaluation world plays")
+    p.add_argument("--no-eval", action="store_true", help="skip the evaluation after training")
+    p.add_argument("--evaluate", action="store_true",
+                   help="only evaluate the run in --out (its last checkpoint), on --device, and write evaluation.json")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--verbose", action="store_true", help="show Warp's start-up and module-load messages")
     return p
@@ -102,26 +111,17 @@ def main(argv: list[str] | None = None) -> None:
             raise BuddyError(f"--scenes: unknown scene {name!r}; known: {', '.join(scenes.SCENE_NAMES)}")
     out = Path(args.out or f"runs/pretrain-{args.agent}")
     checkpoint = out / CHECKPOINT_NAME
+    if args.evaluate:
+        if not checkpoint.is_file():
+            raise BuddyError(f"{out}: no pretraining run to evaluate ({CHECKPOINT_NAME} missing)")
+        evaluate_run(args, scene_names, out)
+        return
     if checkpoint.is_file() and not args.resume:
         raise BuddyError(f"{out}: already holds a pretraining run; pass --resume or choose another --out")
     torch.set_num_threads(pipeline.torch_threads(resolve_physics("auto", args.device)))
     torch.manual_seed(args.seed)
 
-    clips = [scenes.generate(name, 0) for name in scene_names]
-    clip = library_clip(clips)
-    # the env needs a graph for its own bookkeeping; pretraining rewards its task, not the graph
-    env = pipeline.make_env((args.agent, args.agent), pipeline.placeholder_graph(clip), args.worlds, args.device, args.seed)
-    if args.task == "commands":
-        print(f"commands from {clip.num_frames} library frames retargeted to {args.agent}", file=sys.stderr)
-        task = CommandTrackingTask(env, clips, seed=args.seed)
-    else:
-        print(f"retargeting {clip.num_frames} library frames to {args.agent} by IK", file=sys.stderr)
-        reference = torch.as_tensor(np.stack([ik_retarget(clip, person, args.agent) for person in range(2)]))
-        task = MotionImitationTask(env, reference)
-    policy = PrivilegedImitationPolicy(
-        args.agent, 2, task.proprio_dim, task.reference_dim, env.action_dims[0], task.critic_obs_dim,
-        init_std=env.embodiments[0].exploration_std,
-    )
+    task, policy = make_task(args.agent, args.task, scene_names, args.worlds, args.device, args.seed)
     minutes = args.minutes if args.minutes is not None or args.iterations is not None else DEFAULT_MINUTES
     runner = OnPolicyRunner(
         task, policy, PPOConfig(),
@@ -141,6 +141,53 @@ def main(argv: list[str] | None = None) -> None:
     print(f"wrote {out / 'low_level.pt'} (iteration {runner.iteration}, tracking reward "
           f"{last.get('mean_reward', float('nan')):.3f})",
           file=sys.stderr)
+    if args.task == "imitation" and not args.no_eval:
+        evaluate_run(args, scene_names, out)
+
+
+def make_task(agent: str, task_name: str, scene_names: list[str], worlds: int, device: str, seed: int):
+    """The pretraining task of ``agent`` on the scenes' motion library and its fresh policy."""
+    clips = [scenes.generate(name, 0) for name in scene_names]
+    clip = library_clip(clips)
+    # the env needs a graph for its own bookkeeping; pretraining rewards its task, not the graph
+    env = pipeline.make_env((agent, agent), pipeline.placeholder_graph(clip), worlds, device, seed)
+    if task_name == "commands":
+        print(f"commands from {clip.num_frames} library frames retargeted to {agent}", file=sys.stderr)
+        task = CommandTrackingTask(env, clips, seed=seed)
+    else:
+        print(f"retargeting {clip.num_frames} library frames to {agent} by IK", file=sys.stderr)
+        reference = torch.as_tensor(np.stack([ik_retarget(clip, person, agent) for person in range(2)]))
+        task = MotionImitationTask(env, reference)
+    policy = PrivilegedImitationPolicy(
+        agent, 2, task.proprio_dim, task.reference_dim, env.action_dims[0], task.critic_obs_dim,
+        init_std=env.embodiments[0].exploration_std,
+    )
+    return task, policy
+
+
+def evaluate_run(args: argparse.Namespace, scene_names: list[str], out: Path) -> None:
+    """Play the run's last policy deterministically in ``--eval-worlds`` worlds for ``--eval-seconds``
+    (``evaluate_imitation``); print the falls and write ``out/evaluation.json``."""
+    if args.task != "imitation":
+        raise BuddyError("--evaluate: only the imitation task has an evaluation")
+    if args.eval_worlds < 1 or not args.eval_seconds > 0:
+        raise BuddyError(f"--eval-worlds {args.eval_worlds} / --eval-seconds {args.eval_seconds}: both must be positive")
+    task, policy = make_task(args.agent, args.task, scene_names, args.eval_worlds, args.device, args.seed + 1)
+    state = torch.load(out / CHECKPOINT_NAME, map_location=args.device, weights_only=False)
+    trained = state.get("run", {})
+    if (trained.get("agent"), trained.get("task")) != (args.agent, args.task):
+        raise BuddyError(f"{out / CHECKPOINT_NAME}: pretraining of {trained.get('agent')} on the {trained.get('task')} "
+                         f"task, not of --agent {args.agent} on --task {args.task}")
+    policy.load_state_dict(state["policy"])
+    policy.to(args.device)
+    steps = max(1, round(args.eval_seconds / task.env.policy_dt))
+    result = {"agent": args.agent, "iteration": int(state["iteration"]), "device": args.device,
+              "physics": task.env.physics, **evaluate_imitation(task, policy, steps)}
+    write_text_atomic(out / "evaluation.json", json.dumps(result, indent=2) + "\n")
+    print(f"evaluation, {result['worlds']} worlds x {result['seconds']:g} s on {args.device} ({result['physics']}): "
+          f"{result['falls']} falls, {result['worlds_without_a_fall']} worlds without one, mean time to the first "
+          f"fall {result['mean_time_to_first_fall_s']:.1f} s, tracking reward {result['mean_tracking_reward']:.3f}"
+          f" -> {out / 'evaluation.json'}")
 
 
 if __name__ == "__main__":

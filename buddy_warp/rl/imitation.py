@@ -102,3 +102,37 @@ class MotionImitationTask:
         info = dict(info, tracking=reward)
         return self._observe(obs), reward, done, info
 
+
+
+@torch.no_grad()
+def evaluate_imitation(task: MotionImitationTask, policy, steps: int) -> dict[str, float]:
+    """Play ``policy``'s mean action (deterministic) for ``steps`` policy steps in every world of
+    ``task``, from a reset, episodes restarting as in training (a fall ends one, the clip's end or the
+    episode cap times it out). Returns the worlds and steps played, the episodes that ended in a fall
+    and by time-out, the worlds that never fell, the mean time to a world's first fall (s, a world
+    that never fell counted at the whole playback) and the mean tracking reward per step."""
+    env = task.env
+    obs = task.reset()
+    W = task.num_worlds
+    falls = torch.zeros(W, dtype=torch.long, device=env.device)
+    time_outs = torch.zeros_like(falls)
+    first_fall = torch.full((W,), steps, dtype=torch.long, device=env.device)
+    tracking = torch.zeros(W, device=env.device)
+    for t in range(steps):
+        actions = policy.act(torch.cat(obs["agent"], dim=1), deterministic=True)
+        obs, reward, done, info = task.step(policy.split_actions(actions))
+        tracking += reward
+        fell = info["terminated"]
+        first_fall = torch.where(fell & (first_fall == steps), torch.full_like(first_fall, t), first_fall)
+        falls += fell.long()
+        time_outs += info["time_out"].long()
+    return {
+        "worlds": W,
+        "steps": steps,
+        "seconds": steps * env.policy_dt,
+        "falls": int(falls.sum()),
+        "time_outs": int(time_outs.sum()),
+        "worlds_without_a_fall": int((falls == 0).sum()),
+        "mean_time_to_first_fall_s": float(first_fall.float().mean()) * env.policy_dt,
+        "mean_tracking_reward": float(tracking.mean()) / steps,
+    }

@@ -134,6 +134,19 @@ class HierarchicalActorCritic(GaussianActorCritic):
         self.critic_normalizer = RunningNormalizer(critic_obs_dim)
         self.critic = mlp(critic_obs_dim, config.critic_hidden, 1)
 
+    @torch.no_grad()
+    def start_latents_at_the_centre(self, gain: float = 0.01) -> None:
+        """Scale the high level's output layer by ``gain`` and zero its bias, so that every latent
+        starts near 0 for any observation.
+
+        A pretrained low level knows the latents its encoder produced, centred on 0; a fresh high
+        level's full-gain output layer would command it with arbitrary ones instead (measured in
+        docs/results.md: the humans then fall where they stand at latent 0), so a transfer from
+        pretrained low levels starts from their behaviour at the centre of the latent space."""
+        last = self.high_level[-1]
+        last.weight.mul_(gain)
+        last.bias.zero_()
+
     def low_level_of(self, character: int) -> LowLevelPolicy:
         return self.low_level[self.morphologies[character]]
 
