@@ -277,9 +277,9 @@ def test_tiny_transfer_run_through_the_real_env_resumes_and_evaluates(tmp_path, 
 
 
 def test_pretrained_low_level_loads_into_the_transfer_hierarchy_and_the_encoder_stays_behind(tmp_path):
+    from buddy_warp.pipeline import load_pretrained_low_levels
     from buddy_warp.rl.modules import PrivilegedImitationPolicy
     from train.pretrain import save_low_level
-    from buddy_warp.pipeline import load_pretrained_low_levels
 
     torch.manual_seed(0)
     pretrained = PrivilegedImitationPolicy("stretch", 2, 25, 9, 6, 68)
