@@ -27,7 +27,7 @@ import torch
 
 from buddy_warp.atomic import write_text_atomic
 from buddy_warp.eig import EmbeddedGraph, load_eig
-from buddy_warp.embodiments import EMBODIMENT_NAMES
+from buddy_warp.embodiments import EMBODIMENT_NAMES, get_embodiment
 from buddy_warp.env import EnvConfig, InteractionEnv
 from buddy_warp.errors import BuddyError
 from buddy_warp.mujoco_c import default_threads
@@ -172,10 +172,26 @@ def load_pretrained_low_levels(policy: HierarchicalActorCritic, paths: dict[str,
         if (state["obs_dim"], state["action_dim"], state["latent_dim"]) != (low.obs_dim, low.action_dim, low.latent_dim):
             raise BuddyError(f"{path}: pretrained low level does not fit {name} (observation/action/latent sizes differ)")
         low.load_state_dict(state["low_level"])
-        lines.append(f"{name}: loaded pretrained low level {path}")
+        if get_embodiment(name).fine_tune_pretrained:
+            lines.append(f"{name}: loaded pretrained low level {path}")
+        else:
+            keep_low_levels_fixed(policy, [name])
+            lines.append(f"{name}: loaded pretrained low level {path}, kept as pretrained (the body's default)")
     if any("loaded" in line for line in lines):
         policy.start_latents_at_the_centre()
     return lines
+
+
+def keep_low_levels_fixed(policy: HierarchicalActorCritic, names: list[str]) -> None:
+    """Exclude the low levels of morphologies ``names`` from training (their parameters get no
+    gradient, so the optimiser leaves them as they are); a resumed run calls it again."""
+    for name in names:
+        policy.low_level[name].requires_grad_(False)
+
+
+def fixed_low_levels(policy: HierarchicalActorCritic) -> list[str]:
+    """The morphologies whose low level is kept out of training."""
+    return sorted(name for name, low in policy.low_level.items() if not any(p.requires_grad for p in low.parameters()))
 
 
 def distributed_backend(device: str) -> str:

@@ -325,3 +325,35 @@ def test_pretrained_none_trains_every_low_level_from_scratch_and_a_missing_file_
     assert pretrained_paths(f"{tmp_path / 's.pt'}", ("stretch", "stretch")) == {"stretch": tmp_path / "s.pt"}
     with pytest.raises(BuddyError, match=f"--pretrained {tmp_path / 'gone.pt'}: no such file"):
         pretrained_paths(str(tmp_path / "gone.pt"), ("stretch", "stretch"))
+
+
+def test_a_body_that_keeps_its_pretrained_low_level_keeps_it_through_training_and_resume(tmp_path, monkeypatch):
+    """The humanoid declares ``fine_tune_pretrained=False``: in a transfer its loaded low level
+    stays bit for bit as pretrained over iterations and a resume, while the Stretch's trains."""
+    import json
+
+    import train.transfer as transfer
+    from buddy_warp.env import ROOT_STATE_DIM
+    from buddy_warp.pipeline import placeholder_graph
+    from buddy_warp.rl.modules import PrivilegedImitationPolicy
+    from train.pretrain import save_low_level
+
+    torch.manual_seed(0)
+    pretrained = PrivilegedImitationPolicy("humanoid", 2, ROOT_STATE_DIM + 2 * 63, 9, 63, 40)
+    save_low_level(tmp_path / "humanoid.pt", pretrained, "humanoid", iteration=1, tracking=0.5)
+    monkeypatch.setattr(transfer, "graph_for_clip", lambda clip, **kwargs: (placeholder_graph(clip), "placeholder"))
+    out = tmp_path / "run"
+    common = ["--scene", "handshake", "--agents", "humanoid,stretch", "--worlds", "2", "--out", str(out), "--no-eval",
+              "--no-progress", "--pretrained", str(tmp_path / "humanoid.pt")]  # fmt: skip
+    transfer.main([*common, "--iterations", "1"])
+    first = torch.load(out / "checkpoint.pt", weights_only=False)["policy"]
+    transfer.main([*common, "--iterations", "2", "--resume"])
+    second = torch.load(out / "checkpoint.pt", weights_only=False)["policy"]
+    run = json.loads((out / "run.json").read_text())
+    assert run["fixed_low_levels"] == ["humanoid"]
+    assert any("humanoid: loaded pretrained low level" in line and "kept as pretrained" in line for line in run["low_level"])
+    for key, value in pretrained.low.state_dict().items():
+        if "normalizer" not in key:  # the observation statistics go on gathering the transfer's
+            assert torch.equal(second[f"low_level.humanoid.{key}"], value), key
+    assert not torch.equal(first["low_level.stretch.net.0.weight"], second["low_level.stretch.net.0.weight"])
+    assert not torch.equal(first["high_level.0.weight"], second["high_level.0.weight"])

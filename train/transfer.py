@@ -180,12 +180,15 @@ def main(argv: list[str] | None = None) -> None:
     if resuming:
         runner.load(folder.checkpoint_path)
         info["low_level"] = previous.get("low_level", [])
+        info["fixed_low_levels"] = previous.get("fixed_low_levels", [])
+        pipeline.keep_low_levels_fixed(policy, info["fixed_low_levels"])
         if rank() == 0:
             print(f"resuming {folder.path} at iteration {runner.iteration}", file=sys.stderr)
     else:
         if args.resume:
             print(f"note: {folder.path} holds no checkpoint; starting a new run", file=sys.stderr)
         info["low_level"] = pipeline.load_pretrained_low_levels(policy, pipeline.pretrained_paths(args.pretrained, agents))
+        info["fixed_low_levels"] = pipeline.fixed_low_levels(policy)
         if rank() == 0:
             for line in info["low_level"]:
                 print(line, file=sys.stderr)

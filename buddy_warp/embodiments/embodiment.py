@@ -154,6 +154,10 @@ class Embodiment:
 
     ``exploration_std``: the policy's initial action std in the [-1, 1] action box, for a body that
     topples under the policy's default exploration noise (``None``: the policy's default).
+
+    ``fine_tune_pretrained``: whether a transfer goes on training the body's pretrained low level
+    with the high level (the paper's default) or keeps it as pretrained, the high level then steering
+    it through the latent alone: for a body whose balance a small drift of its joint targets breaks.
     """
 
     name: str
@@ -169,6 +173,7 @@ class Embodiment:
     contact_capacity: int = 48
     constraint_capacity: int = 200
     exploration_std: float | None = None
+    fine_tune_pretrained: bool = True
 
     # -- the model -------------------------------------------------------------------------------
     def mjcf_text(self) -> str:

@@ -237,6 +237,9 @@ def _humanoid(name: str, scale: float, mass: float, description: str) -> Embodim
         # Standing in the neutral pose is open loop, so the policy's default exploration noise
         # topples the body before an episode lasts long enough to learn balance (docs/results.md).
         exploration_std=0.05,
+        # PPO's first updates in a transfer, before its fresh critic knows falls, move the ankles'
+        # targets by enough to tip the feet (docs/results.md): the pretrained balance stays as it is
+        fine_tune_pretrained=False,
     )
 
 
