@@ -160,6 +160,7 @@ def load_pretrained_low_levels(policy: HierarchicalActorCritic, paths: dict[str,
     where its file exists; returns one line per morphology saying what happened. Where any was
     loaded, the high level starts its latents at the centre (``start_latents_at_the_centre``)."""
     lines = []
+    loaded = False
     for name, low in policy.low_level.items():
         path = paths.get(name)
         if path is None:
@@ -172,12 +173,13 @@ def load_pretrained_low_levels(policy: HierarchicalActorCritic, paths: dict[str,
         if (state["obs_dim"], state["action_dim"], state["latent_dim"]) != (low.obs_dim, low.action_dim, low.latent_dim):
             raise BuddyError(f"{path}: pretrained low level does not fit {name} (observation/action/latent sizes differ)")
         low.load_state_dict(state["low_level"])
+        loaded = True
         if get_embodiment(name).fine_tune_pretrained:
             lines.append(f"{name}: loaded pretrained low level {path}")
         else:
             keep_low_levels_fixed(policy, [name])
             lines.append(f"{name}: loaded pretrained low level {path}, kept as pretrained (the body's default)")
-    if any("loaded" in line for line in lines):
+    if loaded:
         policy.start_latents_at_the_centre()
     return lines
 

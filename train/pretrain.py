@@ -111,15 +111,15 @@ def main(argv: list[str] | None = None) -> None:
             raise BuddyError(f"--scenes: unknown scene {name!r}; known: {', '.join(scenes.SCENE_NAMES)}")
     out = Path(args.out or f"runs/pretrain-{args.agent}")
     checkpoint = out / CHECKPOINT_NAME
+    if checkpoint.is_file() and not args.resume and not args.evaluate:
+        raise BuddyError(f"{out}: already holds a pretraining run; pass --resume or choose another --out")
+    torch.set_num_threads(pipeline.torch_threads(resolve_physics("auto", args.device)))
+    torch.manual_seed(args.seed)
     if args.evaluate:
         if not checkpoint.is_file():
             raise BuddyError(f"{out}: no pretraining run to evaluate ({CHECKPOINT_NAME} missing)")
         evaluate_run(args, scene_names, out)
         return
-    if checkpoint.is_file() and not args.resume:
-        raise BuddyError(f"{out}: already holds a pretraining run; pass --resume or choose another --out")
-    torch.set_num_threads(pipeline.torch_threads(resolve_physics("auto", args.device)))
-    torch.manual_seed(args.seed)
 
     task, policy = make_task(args.agent, args.task, scene_names, args.worlds, args.device, args.seed)
     minutes = args.minutes if args.minutes is not None or args.iterations is not None else DEFAULT_MINUTES

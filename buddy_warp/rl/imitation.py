@@ -103,9 +103,8 @@ class MotionImitationTask:
         return self._observe(obs), reward, done, info
 
 
-
 @torch.no_grad()
-def evaluate_imitation(task: MotionImitationTask, policy, steps: int) -> dict[str, float]:
+def evaluate_imitation(task: MotionImitationTask, policy, steps: int) -> dict[str, int | float]:
     """Play ``policy``'s mean action (deterministic) for ``steps`` policy steps in every world of
     ``task``, from a reset, episodes restarting as in training (a fall ends one, the clip's end or the
     episode cap times it out). Returns the worlds and steps played, the episodes that ended in a fall
