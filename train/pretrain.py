@@ -172,12 +172,12 @@ def evaluate_run(args: argparse.Namespace, scene_names: list[str], out: Path) ->
         raise BuddyError("--evaluate: only the imitation task has an evaluation")
     if args.eval_worlds < 1 or not args.eval_seconds > 0:
         raise BuddyError(f"--eval-worlds {args.eval_worlds} / --eval-seconds {args.eval_seconds}: both must be positive")
-    task, policy = make_task(args.agent, args.task, scene_names, args.eval_worlds, args.device, args.seed + 1)
     state = torch.load(out / CHECKPOINT_NAME, map_location=args.device, weights_only=False)
     trained = state.get("run", {})
     if (trained.get("agent"), trained.get("task")) != (args.agent, args.task):
         raise BuddyError(f"{out / CHECKPOINT_NAME}: pretraining of {trained.get('agent')} on the {trained.get('task')} "
                          f"task, not of --agent {args.agent} on --task {args.task}")
+    task, policy = make_task(args.agent, args.task, scene_names, args.eval_worlds, args.device, args.seed + 1)
     policy.load_state_dict(state["policy"])
     policy.to(args.device)
     steps = max(1, round(args.eval_seconds / task.env.policy_dt))
