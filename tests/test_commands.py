@@ -212,10 +212,10 @@ def test_imitation_pretraining_ends_with_an_evaluation_of_its_falls(tmp_path, ca
 
 
 def test_the_imitation_evaluation_counts_every_fall_and_the_time_to_the_first():
+    from buddy_warp.pretraining import make_task
     from buddy_warp.rl.imitation import evaluate_imitation
-    from train.pretrain import make_task
 
-    task, policy = make_task("stretch", "imitation", ["handshake"], 2, "cpu", 0)
+    task, policy = make_task("stretch", "imitation", [scenes.generate("handshake", 0)], 2, "cpu", 0)
     for per_agent in task.env._per_agent:
         per_agent["fall_height"] = 10.0  # above any root: every step of every world ends in a fall
     result = evaluate_imitation(task, policy, 5)

@@ -278,8 +278,8 @@ def test_tiny_transfer_run_through_the_real_env_resumes_and_evaluates(tmp_path, 
 
 def test_pretrained_low_level_loads_into_the_transfer_hierarchy_and_the_encoder_stays_behind(tmp_path):
     from buddy_warp.pipeline import load_pretrained_low_levels
+    from buddy_warp.pretraining import save_low_level
     from buddy_warp.rl.modules import PrivilegedImitationPolicy
-    from train.pretrain import save_low_level
 
     torch.manual_seed(0)
     pretrained = PrivilegedImitationPolicy("stretch", 2, 25, 9, 6, 68)
@@ -310,8 +310,8 @@ def test_pretrained_low_level_loads_into_the_transfer_hierarchy_and_the_encoder_
 
 def test_pretrained_none_trains_every_low_level_from_scratch_and_a_missing_file_is_one_clear_error(tmp_path):
     from buddy_warp.pipeline import load_pretrained_low_levels, pretrained_paths
+    from buddy_warp.pretraining import save_low_level
     from buddy_warp.rl.modules import PrivilegedImitationPolicy
-    from train.pretrain import save_low_level
 
     assert pretrained_paths(None, ("stretch", "go2ar")) == {
         "stretch": Path("runs/pretrain-stretch/low_level.pt"), "go2ar": Path("runs/pretrain-go2ar/low_level.pt")}  # fmt: skip
@@ -335,8 +335,8 @@ def test_a_body_that_keeps_its_pretrained_low_level_keeps_it_through_training_an
     import train.transfer as transfer
     from buddy_warp.env import ROOT_STATE_DIM
     from buddy_warp.pipeline import placeholder_graph
+    from buddy_warp.pretraining import save_low_level
     from buddy_warp.rl.modules import PrivilegedImitationPolicy
-    from train.pretrain import save_low_level
 
     torch.manual_seed(0)
     pretrained = PrivilegedImitationPolicy("humanoid", 2, ROOT_STATE_DIM + 2 * 63, 9, 63, 40)

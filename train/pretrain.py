@@ -16,66 +16,28 @@ one trained on a GPU, here): the mean action played in fresh worlds, its falls w
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
-import numpy as np
 import torch
 
 import scenes
-from buddy_warp import pipeline
-from buddy_warp.atomic import atomic_path, write_text_atomic
-from buddy_warp.clip import InteractionClip
+from buddy_warp import pipeline, pretraining
 from buddy_warp.console import configure_output
 from buddy_warp.embodiments import EMBODIMENT_NAMES
 from buddy_warp.errors import BuddyError, report_errors
 from buddy_warp.mujoco_c import resolve_physics
-from buddy_warp.retarget import ik_retarget
 from buddy_warp.rl import OnPolicyRunner, PPOConfig, RunnerConfig
-from buddy_warp.rl.commands import CommandTrackingTask
-from buddy_warp.rl.imitation import MotionImitationTask, evaluate_imitation
-from buddy_warp.rl.modules import PrivilegedImitationPolicy
 from buddy_warp.rl.runner import CHECKPOINT_NAME
 
 DEFAULT_WORLDS = 32
 DEFAULT_MINUTES = 3.0
-TASKS = ("commands", "imitation")
-
-
-def library_clip(clips: list[InteractionClip]) -> InteractionClip:
-    """The scenes' clips joined end to end: the body's motion library.
-
-    Episodes that cross a junction see the reference jump once; they are a small share of the data.
-    """
-    return InteractionClip(
-        positions=np.concatenate([c.positions for c in clips]),
-        fps=clips[0].fps,
-        scene="library",
-        meta={"scenes": [c.scene for c in clips]},
-        source=f"scene library ({', '.join(c.scene for c in clips)})",
-    )
-
-
-def save_low_level(path: Path, policy: PrivilegedImitationPolicy, agent: str, iteration: int, tracking: float) -> None:
-    low = policy.low
-    state = {
-        "agent": agent,
-        "obs_dim": low.obs_dim,
-        "action_dim": low.action_dim,
-        "latent_dim": low.latent_dim,
-        "low_level": low.state_dict(),
-        "iteration": iteration,
-        "tracking_reward": tracking,
-    }
-    with atomic_path(path) as tmp:
-        torch.save(state, tmp)
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m train.pretrain", description=__doc__.splitlines()[0])
     p.add_argument("--agent", required=True, help="embodiment name")
-    p.add_argument("--task", choices=TASKS, default="commands",
+    p.add_argument("--task", choices=pretraining.TASKS, default="commands",
                    help="commands: follow the demonstrations' root velocity, turning rate and hand targets "
                         "(default); imitation: track the IK-retargeted joint trajectories")
     p.add_argument("--scenes", default=None, help="comma-separated scenes of the motion library (default all)")
@@ -116,12 +78,10 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(pipeline.torch_threads(resolve_physics("auto", args.device)))
     torch.manual_seed(args.seed)
     if args.evaluate:
-        if not checkpoint.is_file():
-            raise BuddyError(f"{out}: no pretraining run to evaluate ({CHECKPOINT_NAME} missing)")
         evaluate_run(args, scene_names, out)
         return
 
-    task, policy = make_task(args.agent, args.task, scene_names, args.worlds, args.device, args.seed)
+    task, policy = pretraining.make_task(args.agent, args.task, library(scene_names), args.worlds, args.device, args.seed)
     minutes = args.minutes if args.minutes is not None or args.iterations is not None else DEFAULT_MINUTES
     runner = OnPolicyRunner(
         task, policy, PPOConfig(),
@@ -134,7 +94,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"resuming {out} at iteration {runner.iteration}", file=sys.stderr)
 
     def write_low_level(r: OnPolicyRunner) -> None:
-        save_low_level(out / "low_level.pt", policy, args.agent, r.iteration, r.history[-1]["mean_reward"])
+        pretraining.save_low_level(out / "low_level.pt", policy, args.agent, r.iteration, r.history[-1]["mean_reward"])
 
     runner.learn(progress=not args.no_progress, on_iteration=write_low_level)
     last = runner.history[-1] if runner.history else {}
@@ -145,49 +105,18 @@ def main(argv: list[str] | None = None) -> None:
         evaluate_run(args, scene_names, out)
 
 
-def make_task(agent: str, task_name: str, scene_names: list[str], worlds: int, device: str, seed: int):
-    """The pretraining task of ``agent`` on the scenes' motion library and its fresh policy."""
-    clips = [scenes.generate(name, 0) for name in scene_names]
-    clip = library_clip(clips)
-    # the env needs a graph for its own bookkeeping; pretraining rewards its task, not the graph
-    env = pipeline.make_env((agent, agent), pipeline.placeholder_graph(clip), worlds, device, seed)
-    if task_name == "commands":
-        print(f"commands from {clip.num_frames} library frames retargeted to {agent}", file=sys.stderr)
-        task = CommandTrackingTask(env, clips, seed=seed)
-    else:
-        print(f"retargeting {clip.num_frames} library frames to {agent} by IK", file=sys.stderr)
-        reference = torch.as_tensor(np.stack([ik_retarget(clip, person, agent) for person in range(2)]))
-        task = MotionImitationTask(env, reference)
-    policy = PrivilegedImitationPolicy(
-        agent, 2, task.proprio_dim, task.reference_dim, env.action_dims[0], task.critic_obs_dim,
-        init_std=env.embodiments[0].exploration_std,
-    )
-    return task, policy
+def library(scene_names: list[str]):
+    """The scenes' clips (seed 0) of the body's motion library."""
+    return [scenes.generate(name, 0) for name in scene_names]
 
 
 def evaluate_run(args: argparse.Namespace, scene_names: list[str], out: Path) -> None:
-    """Play the run's last policy deterministically in ``--eval-worlds`` worlds for ``--eval-seconds``
-    (``evaluate_imitation``); print the falls and write ``out/evaluation.json``."""
-    if args.task != "imitation":
-        raise BuddyError("--evaluate: only the imitation task has an evaluation")
-    if args.eval_worlds < 1 or not args.eval_seconds > 0:
-        raise BuddyError(f"--eval-worlds {args.eval_worlds} / --eval-seconds {args.eval_seconds}: both must be positive")
-    state = torch.load(out / CHECKPOINT_NAME, map_location=args.device, weights_only=False)
-    trained = state.get("run", {})
-    if (trained.get("agent"), trained.get("task")) != (args.agent, args.task):
-        raise BuddyError(f"{out / CHECKPOINT_NAME}: pretraining of {trained.get('agent')} on the {trained.get('task')} "
-                         f"task, not of --agent {args.agent} on --task {args.task}")
-    task, policy = make_task(args.agent, args.task, scene_names, args.eval_worlds, args.device, args.seed + 1)
-    policy.load_state_dict(state["policy"])
-    policy.to(args.device)
-    steps = max(1, round(args.eval_seconds / task.env.policy_dt))
-    result = {"agent": args.agent, "iteration": int(state["iteration"]), "device": args.device,
-              "physics": task.env.physics, **evaluate_imitation(task, policy, steps)}
-    write_text_atomic(out / "evaluation.json", json.dumps(result, indent=2) + "\n")
+    result = pretraining.evaluate_pretraining(out, args.agent, args.task, library(scene_names), args.eval_worlds, args.eval_seconds,
+                                              args.device, args.seed + 1)
     print(f"evaluation, {result['worlds']} worlds x {result['seconds']:g} s on {args.device} ({result['physics']}): "
           f"{result['falls']} falls, {result['worlds_without_a_fall']} worlds without one, mean time to the first "
           f"fall {result['mean_time_to_first_fall_s']:.1f} s, tracking reward {result['mean_tracking_reward']:.3f}"
-          f" -> {out / 'evaluation.json'}")
+          f" -> {out / pretraining.EVALUATION_NAME}")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,113 @@
+"""Low-level pretraining of one body on the scene library: the task, the kept low level, its evaluation.
+
+A body's motion library is the scenes' clips joined end to end. Two pretraining tasks train the
+body's ``LowLevelPolicy`` under a privileged encoder (``PrivilegedImitationPolicy``): ``commands``
+(``buddy_warp.rl.commands``: root velocity, turning rate and hand targets of the retargeted
+demonstrations) and ``imitation`` (``buddy_warp.rl.imitation``: the IK-retargeted joint
+trajectories). Only the low level is kept (``save_low_level``); ``pipeline.load_pretrained_low_levels``
+loads it into a transfer's hierarchy.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from buddy_warp import pipeline
+from buddy_warp.atomic import atomic_path, write_text_atomic
+from buddy_warp.clip import InteractionClip
+from buddy_warp.errors import BuddyError
+from buddy_warp.retarget import ik_retarget
+from buddy_warp.rl.commands import CommandTrackingTask
+from buddy_warp.rl.imitation import MotionImitationTask, evaluate_imitation
+from buddy_warp.rl.modules import PrivilegedImitationPolicy
+from buddy_warp.rl.runner import CHECKPOINT_NAME
+
+TASKS = ("commands", "imitation")
+EVALUATION_NAME = "evaluation.json"
+
+
+def library_clip(clips: list[InteractionClip]) -> InteractionClip:
+    """The scenes' clips joined end to end: the body's motion library.
+
+    Episodes that cross a junction see the reference jump once; they are a small share of the data.
+    """
+    return InteractionClip(
+        positions=np.concatenate([c.positions for c in clips]),
+        fps=clips[0].fps,
+        scene="library",
+        meta={"scenes": [c.scene for c in clips]},
+        source=f"scene library ({', '.join(c.scene for c in clips)})",
+    )
+
+
+def save_low_level(path: Path, policy: PrivilegedImitationPolicy, agent: str, iteration: int, tracking: float) -> None:
+    """Write the policy's low level alone (parameters, action std, observation statistics) to ``path``,
+    atomically."""
+    low = policy.low
+    state = {
+        "agent": agent,
+        "obs_dim": low.obs_dim,
+        "action_dim": low.action_dim,
+        "latent_dim": low.latent_dim,
+        "low_level": low.state_dict(),
+        "iteration": iteration,
+        "tracking_reward": tracking,
+    }
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
+
+
+def make_task(agent: str, task_name: str, clips: list[InteractionClip], worlds: int, device: str, seed: int):
+    """The pretraining task ``task_name`` of ``agent`` on the motion library of ``clips`` (one per
+    scene), in ``worlds`` worlds of two copies of the body, and its fresh ``PrivilegedImitationPolicy``."""
+    if task_name not in TASKS:
+        raise BuddyError(f"pretraining task {task_name!r}: known tasks are {', '.join(TASKS)}")
+    clip = library_clip(clips)
+    # the env needs a graph for its own bookkeeping; pretraining rewards its task, not the graph
+    env = pipeline.make_env((agent, agent), pipeline.placeholder_graph(clip), worlds, device, seed)
+    if task_name == "commands":
+        print(f"commands from {clip.num_frames} library frames retargeted to {agent}", file=sys.stderr)
+        task = CommandTrackingTask(env, clips, seed=seed)
+    else:
+        print(f"retargeting {clip.num_frames} library frames to {agent} by IK", file=sys.stderr)
+        reference = torch.as_tensor(np.stack([ik_retarget(clip, person, agent) for person in range(2)]))
+        task = MotionImitationTask(env, reference)
+    policy = PrivilegedImitationPolicy(
+        agent, 2, task.proprio_dim, task.reference_dim, env.action_dims[0], task.critic_obs_dim,
+        init_std=env.embodiments[0].exploration_std,
+    )
+    return task, policy
+
+
+def evaluate_pretraining(
+    out: Path, agent: str, task_name: str, clips: list[InteractionClip], worlds: int, seconds: float, device: str, seed: int
+) -> dict[str, Any]:
+    """Play the last policy of the imitation pretraining in ``out`` deterministically in ``worlds``
+    fresh worlds for ``seconds`` (``evaluate_imitation``); write ``out/evaluation.json`` atomically and
+    return it. The checkpoint must be a pretraining of ``agent`` on ``task_name``."""
+    if task_name != "imitation":
+        raise BuddyError("--evaluate: only the imitation task has an evaluation")
+    if worlds < 1 or not seconds > 0:
+        raise BuddyError(f"--eval-worlds {worlds} / --eval-seconds {seconds}: both must be positive")
+    checkpoint = out / CHECKPOINT_NAME
+    if not checkpoint.is_file():
+        raise BuddyError(f"{out}: no pretraining run to evaluate ({CHECKPOINT_NAME} missing)")
+    state = torch.load(checkpoint, map_location=device, weights_only=False)
+    trained = state.get("run", {})
+    if (trained.get("agent"), trained.get("task")) != (agent, task_name):
+        raise BuddyError(f"{checkpoint}: pretraining of {trained.get('agent')} on the {trained.get('task')} "
+                         f"task, not of --agent {agent} on --task {task_name}")
+    task, policy = make_task(agent, task_name, clips, worlds, device, seed)
+    policy.load_state_dict(state["policy"])
+    policy.to(device)
+    steps = max(1, round(seconds / task.env.policy_dt))
+    result = {"agent": agent, "iteration": int(state["iteration"]), "device": device,
+              "physics": task.env.physics, **evaluate_imitation(task, policy, steps)}
+    write_text_atomic(out / EVALUATION_NAME, json.dumps(result, indent=2) + "\n")
+    return result
