@@ -439,16 +439,17 @@ def _figures(measures: dict[str, Any]) -> dict[str, Any]:
 
 
 def entry_summary(entry: Entry, folder: Path, docs: Path, still_suffix: str = "") -> dict[str, Any]:
-    """The showcase's record of one entry (``showcase.json``): its state and, once done, its
-    figures from ``evaluation.json`` and the targets checked from them."""
+    """The showcase's record of one entry (``showcase.json``): its state and, once evaluated at its
+    checkpoint (done, or partial with an evaluation of that iteration, e.g. a GPU run stopped short of
+    its budget by the device's time), its figures from ``evaluation.json`` and the targets checked
+    from them."""
     status = entry_status(folder)
     row: dict[str, Any] = {"entry": entry.label, "scene": entry.scene, "agents": list(entry.agents),
                            "run": str(folder), "state": status.state, "progress": status.describe()}  # fmt: skip
-    if status.state != DONE:
+    report = read_evaluation(folder) if status.state in (DONE, PARTIAL) else None
+    if report is None or report.get("iteration") != status.iteration:
         return row
     row["card"] = status.card
-    report = read_evaluation(folder)
-    assert report is not None
     r_ic = report["interaction_reward"]
     clip = report.get("semantic", {}).get("whole_clip", {})
     episodes = int(report.get("episodes", 16))
@@ -488,7 +489,7 @@ TABLE_HEAD = ("entry", "state", "trained on", "train min", "r_ic policy", "r_ic 
 
 
 def _table_row(row: dict[str, Any]) -> str:
-    if row["state"] != DONE:
+    if "r_ic" not in row:
         state = "not run" if row["state"] == NOT_STARTED else row["progress"]
         return f"| {row['entry']} | {state} |" + " |" * (len(TABLE_HEAD) - 2)
     clip = row["whole_clip"]
@@ -497,7 +498,7 @@ def _table_row(row: dict[str, Any]) -> str:
     falls = row["falls"]
     link = f"[video]({row['link']})" if row["link"] else "-"
     cells = [
-        row["entry"], "done", row["card"], f"{row['training_minutes']:.1f}",
+        row["entry"], "done" if row["state"] == DONE else row["progress"], row["card"], f"{row['training_minutes']:.1f}",
         _num(r["policy"]), _num(r["ik_retarget"]), _num(r["zero_action"]),
         _num(row["policy_over_zero"], ".2f"), _num(row["policy_over_ik"], ".2f"),
         _num(policy.get("contact_recall"), ".2f"), _num(ik.get("contact_recall"), ".2f"),
@@ -542,7 +543,7 @@ def report_markdown(summary: dict[str, Any]) -> str:
                   "physics). The targets checked are the showcase's, set for 20 minutes on a 2-core CPU.", "",
                   "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]  # fmt: skip
         lines += [_table_row(row) for row in summary["gpu"]]
-    done = [row for row in summary["entries"] + summary["gpu"] if row["state"] == DONE]
+    done = [row for row in summary["entries"] + summary["gpu"] if "r_ic" in row]
     if done:
         lines += ["", "## What the pairs do", "",
                   "Five frames of each entry's video, evenly spaced over the whole clip (first and last",

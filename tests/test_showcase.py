@@ -274,6 +274,18 @@ def test_a_gpu_run_is_an_extra_row_naming_its_card_beside_the_cpu_row(tmp_path):
     assert [r["entry"] for r in summary["entries"]] == [e.label for e in ENTRIES]  # the CPU matrix unchanged
 
 
+def test_a_partial_run_shows_its_numbers_only_when_evaluated_at_its_checkpoint(tmp_path):
+    out, docs = tmp_path / "out", tmp_path / "docs"
+    run = fake_run(out / CIRCLING.name, CIRCLING, 40, 600.0, evaluation=evaluation(30, training_s=500.0))
+    md = write_report([CIRCLING], out, docs).read_text()
+    assert f"| {CIRCLING.label} | partial (iteration 40, 10.0 of 20 min) | |" in md  # an older evaluation is not shown
+    (run / "evaluation.json").write_text(json.dumps(evaluation(40, training_s=600.0)))
+    md = write_report([CIRCLING], out, docs).read_text()
+    row = json.loads((docs / "showcase.json").read_text())["entries"][0]
+    assert row["state"] == PARTIAL and row["policy_over_zero"] == pytest.approx(3.0)
+    assert f"| {CIRCLING.label} | partial (iteration 40, 10.0 of 20 min) | cpu | 10.0 | 0.300 |" in md
+
+
 def test_a_run_without_a_card_is_named_by_its_device(tmp_path):
     run = fake_run(tmp_path / "run", CIRCLING, 80, 1200.0, evaluation=evaluation(80))
     assert entry_status(run).card == "cpu"
