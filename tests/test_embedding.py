@@ -311,6 +311,8 @@ def test_graph_normaliser_gives_unit_scale_features_and_same_affine_map_for_ever
         (["train.embed", "--edges", "0", "--out", "unused"], "--edges"),
         (["train.mvae", "--steps", "0", "--out", "unused"], "--steps"),
         (["train.mvae", "--ship", "--quick"], "--ship"),
+        (["train.embed", "evaluate", "--fixed-edges", "r_wrist-r_hand", "--out", "unused"], "'r_hand' is not a joint"),
+        (["train.embed", "evaluate", "--fixed-edges", "pelvis-pelvis", "--out", "unused"], "given twice"),
     ],
 )
 def test_bad_input_gives_one_line_and_exit_2(tmp_path, args, message):
@@ -379,6 +381,27 @@ def test_fixed_variant_feeds_the_graph_encoder_the_given_edges(tiny_mvae_path):
     predictor.graph_encoder.register_forward_hook(lambda module, inputs, output: seen.append(inputs[0]))
     predictor(torch.randn(3, 69), graph)
     np.testing.assert_array_equal(seen[0][:, -12:].numpy(), graph[:, [0, 21 * 22 + 21]].reshape(3, 12).numpy())
+
+
+def test_forced_edge_probe_scores_the_root_edge_alone_and_with_each_named_edge(tmp_path, clips, tiny_mvae_path):
+    import json
+
+    from buddy_warp.embedding.selector import forced_edge_variants
+    from buddy_warp.skeleton import JOINT_INDEX
+    from train.embed import main
+
+    clip_path = clips[1].save(tmp_path / "clip.npz")
+    main(["evaluate", "--clip", str(clip_path), "--mvae", str(tiny_mvae_path), "--quick", "--iterations", "2",
+          "--starts", "4", "--frames", "3", "--seeds", "1", "--fixed-edges", "pelvis-r_wrist,l_elbow-r_wrist",
+          "--out", str(tmp_path / "probe")])
+    result = json.loads((tmp_path / "probe" / "ablation.json").read_text())
+    names = ["pelvis-pelvis", "pelvis-pelvis+pelvis-r_wrist", "pelvis-pelvis+l_elbow-r_wrist"]
+    assert all(np.isfinite(result[n]) and result[n] > 0 for n in names)
+    assert "E4" not in result
+    variants = forced_edge_variants(["pelvis-r_wrist", "l_elbow-r_wrist"])
+    assert [v.name for v in variants] == names
+    assert [v.fixed for v in variants] == [(0,), (0, JOINT_INDEX["r_wrist"]),
+                                           (0, JOINT_INDEX["l_elbow"] * 22 + JOINT_INDEX["r_wrist"])]
 
 
 def test_ablation_gives_the_same_numbers_in_worker_processes(clips, tiny_mvae_path):

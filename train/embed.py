@@ -90,6 +90,10 @@ def build_evaluate_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1,
                    help="processes training the models side by side, one torch thread each (default 1); "
                    "the numbers do not depend on it")
+    p.add_argument("--fixed-edges", default=None, metavar="OWN-PARTNER,...",
+                   help="instead of the paper's variants, the forced-edge probe: the root edge alone and the root "
+                   "edge plus each listed edge (joint of one's own - joint of the partner, the same for both "
+                   "characters), e.g. pelvis-r_wrist,r_wrist-r_wrist")
     return p
 
 
@@ -197,16 +201,17 @@ def evaluate(args: argparse.Namespace) -> None:
     from buddy_warp.embedding.ablation import AblationConfig, run_ablation
     from buddy_warp.embedding.embed import EmbedConfig
     from buddy_warp.embedding.plots import plot_ablation, plot_region_heatmap
-    from buddy_warp.embedding.selector import ABLATION_VARIANTS
+    from buddy_warp.embedding.selector import ABLATION_VARIANTS, forced_edge_variants
 
+    variants = ABLATION_VARIANTS if args.fixed_edges is None else forced_edge_variants(args.fixed_edges.split(","))
     mvae = _mvae(args)
     embed_config = EmbedConfig.quick() if args.quick else EmbedConfig()
     embed_config.seed = args.seed
     if args.iterations is not None:
         embed_config.iterations = args.iterations
     config = AblationConfig(starts=args.starts, frames=args.frames, seed=args.seed, seeds=args.seeds)
-    result = run_ablation(clip, mvae, embed_config, config, device=args.device, workers=args.workers)
-    names = [v.name for v in ABLATION_VARIANTS]
+    result = run_ablation(clip, mvae, embed_config, config, variants, device=args.device, workers=args.workers)
+    names = [v.name for v in variants]
     result["scene"] = clip.scene
     result["embed_config"] = asdict(embed_config)
     result["ablation_config"] = asdict(config)

@@ -35,7 +35,8 @@ from torch import nn
 
 from buddy_warp.embedding.mvae import mlp
 from buddy_warp.embedding.pose import POSE_DIM, to_local
-from buddy_warp.skeleton import NUM_JOINTS
+from buddy_warp.errors import BuddyError
+from buddy_warp.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
 from kernels.interaction_graph import full_graph_features
 
 NUM_EDGES = NUM_JOINTS * NUM_JOINTS
@@ -120,6 +121,24 @@ ABLATION_VARIANTS: tuple[GraphVariant, ...] = (
     GraphVariant("EF", "full", NUM_EDGES),
     GraphVariant("ER", "random", 4),
 )
+
+
+def forced_edge_variants(edges: list[str]) -> tuple[GraphVariant, ...]:
+    """The forced-edge probe: the root edge alone, then the root edge plus each of ``edges``, every one
+    given as ``own joint-partner joint`` (e.g. ``r_wrist-r_wrist``) and the same for both characters.
+    What one edge is worth to the prediction, whichever edge a selector would pick."""
+    root = JOINT_INDEX["pelvis"] * NUM_JOINTS + JOINT_INDEX["pelvis"]
+    variants = [GraphVariant("pelvis-pelvis", "fixed", 1, (root,))]
+    for text in edges:
+        own, _, partner = text.strip().partition("-")
+        unknown = [name for name in (own, partner) if name not in JOINT_INDEX]
+        if unknown:
+            raise BuddyError(f"edge {text!r}: {unknown[0]!r} is not a joint (own-partner, joints: {', '.join(JOINT_NAMES)})")
+        edge = JOINT_INDEX[own] * NUM_JOINTS + JOINT_INDEX[partner]
+        if edge == root or any(v.fixed[-1] == edge for v in variants[1:]):
+            raise BuddyError(f"edge {text!r}: given twice (the root edge is always there)")
+        variants.append(GraphVariant(f"pelvis-pelvis+{own}-{partner}", "fixed", 2, (root, edge)))
+    return tuple(variants)
 
 
 @dataclass
