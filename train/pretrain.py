@@ -23,6 +23,7 @@ import torch
 
 import scenes
 from buddy_warp import pipeline, pretraining
+from buddy_warp.clip import InteractionClip
 from buddy_warp.console import configure_output
 from buddy_warp.embodiments import EMBODIMENT_NAMES
 from buddy_warp.errors import BuddyError, report_errors
@@ -105,7 +106,7 @@ def main(argv: list[str] | None = None) -> None:
         evaluate_run(args, scene_names, out)
 
 
-def library(scene_names: list[str]):
+def library(scene_names: list[str]) -> list[InteractionClip]:
     """The scenes' clips (seed 0) of the body's motion library."""
     return [scenes.generate(name, 0) for name in scene_names]
 
