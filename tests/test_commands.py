@@ -211,6 +211,29 @@ def test_imitation_pretraining_ends_with_an_evaluation_of_its_falls(tmp_path, ca
         assert info.value.code == 2 and expected in capsys.readouterr().err
 
 
+def test_the_imitation_reward_matches_a_float64_reference_summed_over_the_position_driven_hinges():
+    from buddy_warp.embodiments import ROOT_COORDS
+    from buddy_warp.pretraining import make_task
+
+    task, _ = make_task("stretch", "imitation", [scenes.generate("handshake", 0)], 3, "cpu", 0)
+    env = task.env
+    task.reset()
+    generator = torch.Generator().manual_seed(1)
+    for _ in range(3):
+        obs, reward, done, info = task.step([torch.rand(3, d, generator=generator) * 2 - 1 for d in env.action_dims])
+    frame = info["frame"].long().numpy()
+    position = env.position_driven(0).numpy().astype(np.float64)
+    want = np.zeros(3)
+    for a in range(2):
+        q = env.agent_joint_q(a).numpy().astype(np.float64)
+        ref = task.reference_q[a].numpy().astype(np.float64)[frame]
+        joint = (((q[:, ROOT_COORDS:] - ref[:, ROOT_COORDS:]) * position) ** 2).sum(1)
+        root = ((q[:, :2] - ref[:, :2]) ** 2).sum(1)
+        want += 0.5 * (0.6 * np.exp(-task.w_joint * joint) + 0.4 * np.exp(-task.w_root * root))
+    assert position.min() == 0.0 < position.max()  # the wheels are left out
+    np.testing.assert_allclose(reward.numpy(), want, rtol=1e-5)
+
+
 def test_the_imitation_evaluation_counts_every_fall_and_the_time_to_the_first():
     from buddy_warp.pretraining import make_task
     from buddy_warp.rl.imitation import evaluate_imitation
