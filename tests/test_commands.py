@@ -211,7 +211,7 @@ def test_imitation_pretraining_ends_with_an_evaluation_of_its_falls(tmp_path, ca
         assert info.value.code == 2 and expected in capsys.readouterr().err
 
 
-def test_the_imitation_reward_matches_a_float64_reference_summed_over_the_position_driven_hinges():
+def test_the_imitation_reward_matches_a_float64_reference_over_the_position_driven_hinges():
     from buddy_warp.embodiments import ROOT_COORDS
     from buddy_warp.pretraining import make_task
 
@@ -227,7 +227,7 @@ def test_the_imitation_reward_matches_a_float64_reference_summed_over_the_positi
     for a in range(2):
         q = env.agent_joint_q(a).numpy().astype(np.float64)
         ref = task.reference_q[a].numpy().astype(np.float64)[frame]
-        joint = (((q[:, ROOT_COORDS:] - ref[:, ROOT_COORDS:]) * position) ** 2).sum(1)
+        joint = (((q[:, ROOT_COORDS:] - ref[:, ROOT_COORDS:]) * position) ** 2).mean(1)
         root = ((q[:, :2] - ref[:, :2]) ** 2).sum(1)
         want += 0.5 * (0.6 * np.exp(-task.w_joint * joint) + 0.4 * np.exp(-task.w_root * root))
     assert position.min() == 0.0 < position.max()  # the wheels are left out

@@ -9,11 +9,8 @@ and heading in the character's heading frame, at ``future_frames`` ahead. The pr
 the encoder of ``PrivilegedImitationPolicy`` and is discarded with it after pretraining.
 
 Reward per world: the mean over both characters of
-``0.6 exp(-w_joint * sum_j (q_j - q_ref_j)^2) + 0.4 exp(-w_root * |root_xy - ref_root_xy|^2)``
-over the position-driven hinges j, at the frame the env's reward used. The joint term sums over the
-hinges, as DeepMimic's pose reward does: a mean would divide a limb's error by the body's hinge
-count, and the humanoid (63 hinges) then learned to balance with its arms held at the neutral pose,
-whatever the reference did (docs/results.md). (In a world that ends at this step the env has already reset it,
+``0.6 exp(-w_joint * mean_j (q_j - q_ref_j)^2) + 0.4 exp(-w_root * |root_xy - ref_root_xy|^2)``
+at the frame the env's reward used. (In a world that ends at this step the env has already reset it,
 so that one reward reads the new episode's first state.)
 """
 
@@ -40,7 +37,7 @@ class MotionImitationTask:
         env: InteractionEnv,
         reference_q: torch.Tensor,
         future_frames: tuple[int, ...] = (1, 5, 10),
-        w_joint: float = 2.0,
+        w_joint: float = 4.0,
         w_root: float = 4.0,
     ) -> None:
         if env.agent_names[0] != env.agent_names[1]:
@@ -94,7 +91,7 @@ class MotionImitationTask:
         for a in range(2):
             q = self.env.agent_joint_q(a)
             ref = self.reference_q[a][frame.long()]  # [W, coords]
-            joint_err = (((q[:, ROOT_COORDS:] - ref[:, ROOT_COORDS:]) * self._position) ** 2).sum(1)
+            joint_err = (((q[:, ROOT_COORDS:] - ref[:, ROOT_COORDS:]) * self._position) ** 2).mean(1)
             root_err = ((q[:, :2] - ref[:, :2]) ** 2).sum(1)
             rewards.append(0.6 * torch.exp(-self.w_joint * joint_err) + 0.4 * torch.exp(-self.w_root * root_err))
         return 0.5 * (rewards[0] + rewards[1])
