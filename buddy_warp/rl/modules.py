@@ -140,8 +140,8 @@ class HierarchicalActorCritic(GaussianActorCritic):
         starts near 0 for any observation.
 
         A pretrained low level knows the latents its encoder produced, centred on 0; a fresh high
-        level's full-gain output layer would command it with arbitrary ones instead (measured in
-        docs/results.md: the humans then fall where they stand at latent 0), so a transfer from
+        level's full-gain output layer would command it with arbitrary ones instead (docs/results.md:
+        the humans then fall, where at latent 0 they stand), so a transfer from
         pretrained low levels starts from their behaviour at the centre of the latent space."""
         last = self.high_level[-1]
         last.weight.mul_(gain)
