@@ -22,8 +22,9 @@ from buddy_warp import pipeline
 from buddy_warp.atomic import atomic_path, write_text_atomic
 from buddy_warp.clip import InteractionClip
 from buddy_warp.errors import BuddyError
-from buddy_warp.retarget import ik_retarget
+from buddy_warp.retarget import ik_retarget, retarget_targets
 from buddy_warp.rl.commands import CommandTrackingTask
+from buddy_warp.rl.hands import hand_targets, reference_hand_points
 from buddy_warp.rl.imitation import MotionImitationTask, evaluate_imitation
 from buddy_warp.rl.modules import PrivilegedImitationPolicy
 from buddy_warp.rl.runner import CHECKPOINT_NAME
@@ -77,10 +78,13 @@ def make_task(agent: str, task_name: str, clips: list[InteractionClip], worlds: 
     else:
         print(f"retargeting {clip.num_frames} library frames to {agent} by IK", file=sys.stderr)
         reference = torch.as_tensor(np.stack([ik_retarget(clip, person, agent) for person in range(2)]))
-        task = MotionImitationTask(env, reference)
+        targets = [retarget_targets(clip, person, agent) for person in range(2)]
+        hands = hand_targets(targets[0])
+        reference_hands = torch.as_tensor(np.stack([reference_hand_points(t, hands) for t in targets]))
+        task = MotionImitationTask(env, reference, hands, reference_hands)
     policy = PrivilegedImitationPolicy(
         agent, 2, task.proprio_dim, task.reference_dim, env.action_dims[0], task.critic_obs_dim,
-        init_std=env.embodiments[0].exploration_std,
+        init_std=env.embodiments[0].exploration_std_array,
     )
     return task, policy
 

@@ -90,6 +90,30 @@ def task() -> CommandTrackingTask:
     return CommandTrackingTask(env, clips, seed=0)
 
 
+def numpy_yaw(q: np.ndarray) -> np.ndarray:
+    """Heading of quaternions [..., 4] (x, y, z, w) about the vertical, float64."""
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def numpy_hand_points(body_q: np.ndarray, slot, bodies, offsets) -> np.ndarray:
+    """[W, H, 3] float64: each hand point's planar offset from the root in its heading frame, and height."""
+    root = body_q[:, slot.root_body]
+    yaw = numpy_yaw(root[:, 3:7])
+    out = []
+    for b, off in zip(bodies, offsets):
+        hand = body_q[:, slot.body_offset + b]
+        r = hand[:, 3:7]
+        # v' = v + 2 w (u x v) + 2 u x (u x v), u the vector part
+        u, wq = r[:, :3], r[:, 3:4]
+        tq = 2 * np.cross(u, np.broadcast_to(off, u.shape))
+        point = hand[:, :3] + off + wq * tq + np.cross(u, tq)
+        d = point[:, :2] - root[:, :2]
+        planar = np.stack([np.cos(yaw) * d[:, 0] + np.sin(yaw) * d[:, 1], -np.sin(yaw) * d[:, 0] + np.cos(yaw) * d[:, 1]], 1)
+        out.append(np.concatenate([planar, point[:, 2:3]], axis=1))
+    return np.stack(out, axis=1)
+
+
 def reference_reward(task: CommandTrackingTask, obs: dict, frame: np.ndarray, actions, previous, offsets) -> np.ndarray:
     """The module docstring's reward in float64 numpy from the env's bodies and observation."""
     w = CommandReward()
@@ -99,22 +123,8 @@ def reference_reward(task: CommandTrackingTask, obs: dict, frame: np.ndarray, ac
     for a in range(2):
         own = obs["agent"][a].numpy().astype(np.float64)
         cmd = task.commands[a].numpy().astype(np.float64)[frame] + offsets[a]
-        slot = env.slots[a]
-        root = body_q[:, slot.root_body]
-        x, y, z, qw = root[:, 3], root[:, 4], root[:, 5], root[:, 6]
-        yaw = np.arctan2(2 * (qw * z + x * y), 1 - 2 * (y * y + z * z))
-        err_h = []
-        for h, (b, off) in enumerate(zip(task.hands.bodies, task.hands.offsets)):
-            hand = body_q[:, slot.body_offset + b]
-            r = hand[:, 3:7]
-            # v' = v + 2 w (u x v) + 2 u x (u x v), u the vector part
-            u, wq = r[:, :3], r[:, 3:4]
-            tq = 2 * np.cross(u, np.broadcast_to(off, u.shape))
-            point = hand[:, :3] + off + wq * tq + np.cross(u, tq)
-            d = point[:, :2] - root[:, :2]
-            planar = np.stack([np.cos(yaw) * d[:, 0] + np.sin(yaw) * d[:, 1], -np.sin(yaw) * d[:, 0] + np.cos(yaw) * d[:, 1]], 1)
-            target = cmd[:, 3 + 3 * h : 6 + 3 * h]
-            err_h.append(((planar - target[:, :2]) ** 2).sum(1) + (point[:, 2] - target[:, 2]) ** 2)
+        points = numpy_hand_points(body_q, env.slots[a], task.hands.bodies, task.hands.offsets)  # [W, H, 3]
+        err_h = [((points[:, h] - cmd[:, 3 + 3 * h : 6 + 3 * h]) ** 2).sum(1) for h in range(len(task.hands.bodies))]
         hand_term = np.mean([np.exp(-e / w.hand_scale**2) for e in err_h], axis=0)
         velocity = np.exp(-((own[:, 7:9] - cmd[:, :2]) ** 2).sum(1) / w.velocity_scale**2)
         turning = np.exp(-((own[:, 12] - cmd[:, 2]) ** 2) / w.yaw_scale**2)
@@ -211,11 +221,14 @@ def test_imitation_pretraining_ends_with_an_evaluation_of_its_falls(tmp_path, ca
         assert info.value.code == 2 and expected in capsys.readouterr().err
 
 
-def test_the_imitation_reward_matches_a_float64_reference_over_the_position_driven_hinges():
+@pytest.mark.parametrize("agent", ["stretch", "humanoid"])
+def test_the_imitation_reward_matches_a_float64_reference_over_the_position_driven_hinges_and_the_hands(agent):
     from buddy_warp.embodiments import ROOT_COORDS
     from buddy_warp.pretraining import make_task
+    from buddy_warp.retarget import retarget_targets
 
-    task, _ = make_task("stretch", "imitation", [scenes.generate("handshake", 0)], 3, "cpu", 0)
+    clip = scenes.generate("handshake", 0)
+    task, _ = make_task(agent, "imitation", [clip], 3, "cpu", 0)
     env = task.env
     task.reset()
     generator = torch.Generator().manual_seed(1)
@@ -223,14 +236,31 @@ def test_the_imitation_reward_matches_a_float64_reference_over_the_position_driv
         obs, reward, done, info = task.step([torch.rand(3, d, generator=generator) * 2 - 1 for d in env.action_dims])
     frame = info["frame"].long().numpy()
     position = env.position_driven(0).numpy().astype(np.float64)
+    body_q = env.body_q.numpy().astype(np.float64)
+    hands = task.hands
     want = np.zeros(3)
     for a in range(2):
         q = env.agent_joint_q(a).numpy().astype(np.float64)
         ref = task.reference_q[a].numpy().astype(np.float64)[frame]
         joint = (((q[:, ROOT_COORDS:] - ref[:, ROOT_COORDS:]) * position) ** 2).mean(1)
         root = ((q[:, :2] - ref[:, :2]) ** 2).sum(1)
-        want += 0.5 * (0.6 * np.exp(-task.w_joint * joint) + 0.4 * np.exp(-task.w_root * root))
-    assert position.min() == 0.0 < position.max()  # the wheels are left out
+        # the demonstrator's wrists (their mean where one hand stands for both), from the root target, heading frame
+        targets = retarget_targets(clip, a, agent)
+        yaw = numpy_yaw(targets.root_rotation[frame])
+        held = numpy_hand_points(body_q, env.slots[a], hands.bodies, hands.offsets)
+        hand_terms = []
+        for h, wrists in enumerate(hands.wrists):
+            point = np.mean([targets.points[frame, targets.names.index(w)] for w in wrists], axis=0)
+            d = point[:, :2] - targets.points[frame, 0, :2]
+            planar = np.stack([np.cos(yaw) * d[:, 0] + np.sin(yaw) * d[:, 1], -np.sin(yaw) * d[:, 0] + np.cos(yaw) * d[:, 1]], 1)
+            err = ((held[:, h, :2] - planar) ** 2).sum(1) + (held[:, h, 2] - point[:, 2]) ** 2
+            hand_terms.append(np.exp(-err / task.hand_scale**2))
+        want += 0.5 * (0.5 * np.exp(-task.w_joint * joint) + 0.3 * np.exp(-task.w_root * root) + 0.2 * np.mean(hand_terms, axis=0))
+    if agent == "stretch":
+        assert position.min() == 0.0 < position.max()  # the wheels are left out
+        assert len(hands.wrists) == 1  # one gripper stands for both wrists
+    else:
+        assert hands.wrists == (("l_wrist",), ("r_wrist",))
     np.testing.assert_allclose(reward.numpy(), want, rtol=1e-5)
 
 

@@ -173,12 +173,39 @@ def test_same_morphology_characters_share_one_low_level_and_different_ones_do_no
 def test_a_body_that_declares_an_exploration_std_starts_from_it_the_others_from_the_default():
     from buddy_warp.embodiments import get_embodiment
 
-    assert get_embodiment("humanoid").exploration_std == get_embodiment("child").exploration_std == 0.05
-    assert get_embodiment("stretch").exploration_std is None
-    mixed = HierarchicalActorCritic(("humanoid", "stretch"), (12, 9), (5, 3), 30, SMALL_POLICY, init_stds={"humanoid": 0.05})
+    assert get_embodiment("stretch").exploration_std_array is None
+    per_joint = [0.05, 0.2, 0.05, 0.2, 0.1]
+    mixed = HierarchicalActorCritic(("humanoid", "stretch"), (12, 9), (5, 3), 30, SMALL_POLICY, init_stds={"humanoid": per_joint})
     _, std = mixed.action_mean_and_std(torch.randn(2, 21))
-    np.testing.assert_allclose(std[:, :5].detach().numpy(), 0.05, rtol=1e-6)
+    np.testing.assert_allclose(std[:, :5].detach().numpy(), np.broadcast_to(per_joint, (2, 5)), rtol=1e-6)
     np.testing.assert_allclose(std[:, 5:].detach().numpy(), np.exp(SMALL_POLICY.init_log_std), rtol=1e-6)
+    one = HierarchicalActorCritic(("humanoid", "stretch"), (12, 9), (5, 3), 30, SMALL_POLICY, init_stds={"stretch": 0.3})
+    np.testing.assert_allclose(one.action_mean_and_std(torch.randn(2, 21))[1][:, 5:].detach().numpy(), 0.3, rtol=1e-6)
+
+
+def test_the_humans_explore_with_their_arms_four_times_wider_than_with_legs_and_trunk():
+    from buddy_warp.embodiments import get_embodiment
+
+    for name in ("humanoid", "child"):
+        body = get_embodiment(name)
+        std = body.exploration_std_array
+        names = [j.name for j in body.actuated_joints]
+        assert std.shape == (body.action_dim,)
+        arm = np.array([any(p in n for p in ("collar", "shoulder", "elbow", "wrist")) for n in names])
+        assert arm.sum() == 24  # collar, shoulder, elbow and wrist, three hinges each, both sides
+        np.testing.assert_array_equal(std[arm], 0.2)
+        np.testing.assert_array_equal(std[~arm], 0.05)
+    # the transfer's hierarchy starts each body's low level from its declared stds
+    from types import SimpleNamespace
+
+    from buddy_warp import pipeline
+
+    bodies = (get_embodiment("humanoid"), get_embodiment("stretch"))
+    dims = tuple(b.action_dim for b in bodies)
+    env = SimpleNamespace(embodiments=bodies, obs_dims=(300, 100), action_dims=dims, critic_obs_dim=400)
+    policy = pipeline.make_policy(env, ("humanoid", "stretch"), SMALL_POLICY)
+    np.testing.assert_allclose(policy.low_level["humanoid"].log_std.exp().detach().numpy(), bodies[0].exploration_std_array, rtol=1e-6)
+    np.testing.assert_allclose(policy.low_level["stretch"].log_std.exp().detach().numpy(), np.exp(SMALL_POLICY.init_log_std), rtol=1e-6)
 
 
 def test_checkpoint_resume_restores_iteration_optimizer_and_normalizer(tmp_path):

@@ -152,8 +152,9 @@ class Embodiment:
     constraint rows (4 per pyramidal contact, plus joint limits). The humanoid's leave room for a
     body lying on the floor.
 
-    ``exploration_std``: the policy's initial action std in the [-1, 1] action box, for a body that
-    topples under the policy's default exploration noise (``None``: the policy's default).
+    ``exploration_std``: the policy's initial action std in the [-1, 1] action box per actuated joint
+    name (``"default"`` for the rest), for a body that topples under the policy's default exploration
+    noise (``None``: the policy's default for every joint).
 
     ``fine_tune_pretrained``: whether a transfer goes on training the body's pretrained low level
     with the high level (the paper's default) or keeps it as pretrained, the high level then steering
@@ -172,7 +173,7 @@ class Embodiment:
     humanoid_scale: float | None = None
     contact_capacity: int = 48
     constraint_capacity: int = 200
-    exploration_std: float | None = None
+    exploration_std: dict[str, float] | None = field(default=None, repr=False)
     fine_tune_pretrained: bool = True
 
     # -- the model -------------------------------------------------------------------------------
@@ -227,6 +228,13 @@ class Embodiment:
     def action_scale_array(self) -> np.ndarray:
         """[action_dim] target change per unit action (rad, m, or rad/s for velocity dofs)."""
         return np.array([j.action_scale for j in self.actuated_joints])
+
+    @property
+    def exploration_std_array(self) -> np.ndarray | None:
+        """[action_dim] initial action std per actuated joint, or ``None`` (the policy's default)."""
+        if self.exploration_std is None:
+            return None
+        return np.array([self.exploration_std.get(j.name, self.exploration_std["default"]) for j in self.actuated_joints])
 
     @property
     def velocity_controlled(self) -> np.ndarray:

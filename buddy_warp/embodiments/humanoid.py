@@ -222,6 +222,26 @@ HUMAN_END_EFFECTOR_ROLES: dict[str, str] = {
 }
 
 
+_ARM_BODIES = ("collar", "shoulder", "elbow", "wrist")
+
+
+def _exploration_std() -> dict[str, float]:
+    """Initial action std per hinge: small for the legs and trunk, four times larger for the arms.
+
+    Standing in the neutral pose is open loop, so the policy's default noise on the legs topples the
+    body before an episode lasts long enough to learn balance; the arms take the larger noise without
+    a fall (docs/results.md). A std this small everywhere keeps the arms still: PPO's step, held to
+    its KL target, moves every mean by a fraction of its std, so the arms' targets barely move.
+    """
+    arms = {
+        f"{body}_{axis}": 0.2
+        for body in skeleton.JOINT_NAMES[1:]
+        if any(part in body for part in _ARM_BODIES)
+        for axis in "xyz"
+    }
+    return {"default": 0.05, **arms}
+
+
 def _humanoid(name: str, scale: float, mass: float, description: str) -> Embodiment:
     return Embodiment(
         name=name,
@@ -234,9 +254,7 @@ def _humanoid(name: str, scale: float, mass: float, description: str) -> Embodim
         action_scale={"default": 1.0},
         mjcf=functools.partial(humanoid_mjcf, scale, mass),
         humanoid_scale=scale,
-        # Standing in the neutral pose is open loop, so the policy's default exploration noise
-        # topples the body before an episode lasts long enough to learn balance (docs/results.md).
-        exploration_std=0.05,
+        exploration_std=_exploration_std(),
         # PPO's first updates in a transfer, before its fresh critic knows falls, move the ankles'
         # targets by enough to tip the feet (docs/results.md): the pretrained balance stays as it is
         fine_tune_pretrained=False,

@@ -31,11 +31,11 @@ import torch
 
 from buddy_warp.clip import InteractionClip
 from buddy_warp.env import ROOT_ANGULAR_VELOCITY, ROOT_LINEAR_VELOCITY, ROOT_Z_AXIS, InteractionEnv
-from buddy_warp.quat import quat_rotate, rotate_z, yaw_of
+from buddy_warp.quat import rotate_z, yaw_of
 from buddy_warp.retarget import retarget_targets
+from buddy_warp.rl.hands import HandPoints, HandTargets, hand_targets, reference_hand_points
 from buddy_warp.rl.imitation import proprioceptive_dims
 
-WRISTS = ("l_wrist", "r_wrist")
 # the observation columns the command reward reads, all in the heading frame
 UP_Z = ROOT_Z_AXIS.start + 2
 PLANAR_VELOCITY = slice(ROOT_LINEAR_VELOCITY.start, ROOT_LINEAR_VELOCITY.start + 2)
@@ -66,31 +66,6 @@ class CommandReward:
     hand_scale: float = 0.12  # m
 
 
-@dataclass(frozen=True)
-class HandTargets:
-    """The bodies a body's hand commands are for: ``bodies`` [H] (body index within one agent),
-    ``offsets`` [H, 3] (body frame), and ``wrists`` [H] tuples of the demonstrator's wrists each stands for."""
-
-    bodies: tuple[int, ...]
-    offsets: np.ndarray
-    wrists: tuple[tuple[str, ...], ...]
-
-
-def hand_targets(targets) -> HandTargets:
-    """Group the wrists of ``targets`` (``retarget.RetargetTargets``) by the body point they are
-    placed on: one hand command per distinct point, in the order the wrists first appear."""
-    groups: dict[tuple, tuple[int, np.ndarray, list[str]]] = {}  # point -> (body, offset, wrists)
-    for name in WRISTS:
-        k = targets.names.index(name)
-        body, offset = int(targets.bodies[k]), np.asarray(targets.offsets[k], dtype=np.float64)
-        groups.setdefault((body, *np.round(offset, 6)), (body, offset, []))[2].append(name)
-    return HandTargets(
-        bodies=tuple(body for body, _, _ in groups.values()),
-        offsets=np.stack([offset for _, offset, _ in groups.values()]),
-        wrists=tuple(tuple(wrists) for _, _, wrists in groups.values()),
-    )
-
-
 def library_commands(clip: InteractionClip, person: int, agent: str, horizon: int = 10) -> tuple[np.ndarray, HandTargets]:
     """Commands of ``person`` of ``clip`` for body ``agent``, per frame: ``[T, 3 + 3 H]`` float64 of
     (v_x, v_y, yaw rate, then per hand: x, y in the heading frame relative to the root, height), the
@@ -110,11 +85,8 @@ def library_commands(clip: InteractionClip, person: int, agent: str, horizon: in
     turn = np.angle(np.exp(1j * (yaw[ahead] - yaw[origin]))) / dt
     cos, sin = np.cos(-yaw), np.sin(-yaw)
     velocity = rotate_z(velocity, cos, sin)
-    columns = [velocity, turn[:, None]]
-    for wrists in hands.wrists:
-        point = np.mean([targets.points[:, targets.names.index(w)] for w in wrists], axis=0)  # [T, 3]
-        planar = rotate_z(point[:, :2] - root[:, :2], cos, sin)
-        columns += [planar, point[:, 2:3]]
+    hand_points = reference_hand_points(targets, hands)  # [T, H, 3]
+    columns = [velocity, turn[:, None], hand_points.reshape(T, -1)]
     return np.concatenate(columns, axis=1), hands
 
 
@@ -159,11 +131,7 @@ class CommandTrackingTask:
         self._generator = torch.Generator(device=env.device).manual_seed(seed)
         self._offsets = torch.zeros(2, env.num_worlds, self.command_dim, device=env.device)
         self._previous = [torch.zeros(env.num_worlds, d, device=env.device) for d in env.action_dims]
-        self._hand_offsets = torch.as_tensor(self.hands.offsets, dtype=torch.float32, device=env.device)  # [H, 3]
-        # world-local body index of each character's hands [H], for the per-step gather
-        self._hand_bodies = [
-            torch.tensor([slot.body_offset + b for b in self.hands.bodies], device=env.device) for slot in env.slots
-        ]
+        self.hand_positions = HandPoints(env, self.hands)
 
     def _redraw(self, mask: torch.Tensor) -> None:
         """New per-episode command offsets and no previous action in the worlds of ``mask`` [W]."""
@@ -175,18 +143,6 @@ class CommandTrackingTask:
     def command(self, a: int, frame: torch.Tensor) -> torch.Tensor:
         """Character a's command at reference ``frame`` [W] -> [W, command_dim] (offsets included)."""
         return self.commands[a][frame.long()] + self._offsets[a]
-
-    def hand_positions(self, a: int) -> torch.Tensor:
-        """Character a's hand points [W, H, 3]: planar offset from its root in its heading frame, height."""
-        slot = self.env.slots[a]
-        body_q = self.env.body_q
-        root = body_q[:, slot.root_body]
-        yaw = yaw_of(root[:, 3:7])
-        hands = body_q[:, self._hand_bodies[a]]  # [W, H, 7]
-        point = hands[..., :3] + quat_rotate(hands[..., 3:7], self._hand_offsets.expand_as(hands[..., :3]))
-        cos, sin = torch.cos(-yaw)[:, None], torch.sin(-yaw)[:, None]
-        planar = rotate_z(point[..., :2] - root[:, None, :2], cos, sin)
-        return torch.cat((planar, point[..., 2:3]), dim=-1)
 
     def _observe(self, obs: dict) -> dict:
         frame = self.env.frame

@@ -9,8 +9,13 @@ and heading in the character's heading frame, at ``future_frames`` ahead. The pr
 the encoder of ``PrivilegedImitationPolicy`` and is discarded with it after pretraining.
 
 Reward per world: the mean over both characters of
-``0.6 exp(-w_joint * mean_j (q_j - q_ref_j)^2) + 0.4 exp(-w_root * |root_xy - ref_root_xy|^2)``
-at the frame the env's reward used. (In a world that ends at this step the env has already reset it,
+``0.5 exp(-w_joint * mean_j (q_j - q_ref_j)^2) + 0.3 exp(-w_root * |root_xy - ref_root_xy|^2)
++ 0.2 mean_h exp(-|p_h - p_ref_h|^2 / s_hand^2)`` at the frame the env's reward used, where p_h is
+hand h's planar offset from the root in the heading frame and height (``buddy_warp.rl.hands``) and
+p_ref_h the retargeted demonstration's. The hand term pays for the hands where the partner needs
+them, which a mean over every hinge's error barely notices for a body with many more hinges in its
+legs and trunk than in its arms; its scale is wide enough that hands held at the neutral pose (a
+humanoid's spread arms) still feel which way the reference is. (In a world that ends at this step the env has already reset it,
 so that one reward reads the new episode's first state.)
 """
 
@@ -21,6 +26,7 @@ import torch
 from buddy_warp.embodiments import ROOT_COORDS
 from buddy_warp.env import ROOT_STATE_DIM, InteractionEnv
 from buddy_warp.quat import rotate_z, yaw_of
+from buddy_warp.rl.hands import HandPoints, HandTargets
 
 
 def proprioceptive_dims(env: InteractionEnv) -> tuple[int, int]:
@@ -30,15 +36,21 @@ def proprioceptive_dims(env: InteractionEnv) -> tuple[int, int]:
 
 
 class MotionImitationTask:
-    """Runner-compatible env: ``obs_dims``, ``action_dims``, ``critic_obs_dim``, ``reset``, ``step``."""
+    """Runner-compatible env: ``obs_dims``, ``action_dims``, ``critic_obs_dim``, ``reset``, ``step``.
+
+    ``reference_q`` [2, T, coords]: each character's reference joint coordinates; ``reference_hands``
+    [2, T, H, 3]: where the reference puts the hands of ``hands`` (``hands.reference_hand_points``)."""
 
     def __init__(
         self,
         env: InteractionEnv,
         reference_q: torch.Tensor,
+        hands: HandTargets,
+        reference_hands: torch.Tensor,
         future_frames: tuple[int, ...] = (1, 5, 10),
         w_joint: float = 4.0,
         w_root: float = 4.0,
+        hand_scale: float = 0.5,
     ) -> None:
         if env.agent_names[0] != env.agent_names[1]:
             raise ValueError("the imitation task trains one body: both agents must share the embodiment")
@@ -48,7 +60,13 @@ class MotionImitationTask:
         if self.reference_q.shape[1] != env.num_frames:
             raise ValueError(f"reference has {self.reference_q.shape[1]} frames, the clip {env.num_frames}")
         self.future = torch.as_tensor(future_frames, dtype=torch.int64, device=env.device)
-        self.w_joint, self.w_root = w_joint, w_root
+        self.reference_hands = reference_hands.to(env.device, torch.float32)  # [2, T, H, 3]
+        if self.reference_hands.shape[:3] != (2, env.num_frames, len(hands.bodies)):
+            raise ValueError(f"reference hands {tuple(self.reference_hands.shape)}: expected (2, {env.num_frames}, "
+                             f"{len(hands.bodies)}, 3)")
+        self.hands = hands
+        self.hand_points = HandPoints(env, hands)
+        self.w_joint, self.w_root, self.hand_scale = w_joint, w_root, hand_scale
         self.proprio_dim = proprioceptive_dims(env)[0]
         action_dim = env.action_dims[0]
         self.reference_dim = len(future_frames) * (action_dim + 3 + 2)
@@ -93,7 +111,12 @@ class MotionImitationTask:
             ref = self.reference_q[a][frame.long()]  # [W, coords]
             joint_err = (((q[:, ROOT_COORDS:] - ref[:, ROOT_COORDS:]) * self._position) ** 2).mean(1)
             root_err = ((q[:, :2] - ref[:, :2]) ** 2).sum(1)
-            rewards.append(0.6 * torch.exp(-self.w_joint * joint_err) + 0.4 * torch.exp(-self.w_root * root_err))
+            hand_err = ((self.hand_points(a) - self.reference_hands[a][frame.long()]) ** 2).sum(-1)  # [W, H]
+            rewards.append(
+                0.5 * torch.exp(-self.w_joint * joint_err)
+                + 0.3 * torch.exp(-self.w_root * root_err)
+                + 0.2 * torch.exp(-hand_err / self.hand_scale**2).mean(1)
+            )
         return 0.5 * (rewards[0] + rewards[1])
 
     def step(self, actions: list[torch.Tensor]):

@@ -9,7 +9,6 @@ sees the env's critic observation. PPO trains it all end to end through the low-
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -49,16 +48,21 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, out_gain: float = 1.0)
 
 class LowLevelPolicy(nn.Module):
     """One morphology's controller: (own observation [N, obs_dim], latent [N, latent_dim]) -> action
-    mean [N, action_dim]; carries that body's action log-std (initially ``init_std``, else
-    ``config.init_log_std``) and observation statistics."""
+    mean [N, action_dim]; carries that body's action log-std (initially ``init_std``: one std for
+    every action or one per action [action_dim]; else ``config.init_log_std``) and observation statistics."""
 
-    def __init__(self, obs_dim: int, latent_dim: int, action_dim: int, config: PolicyConfig, init_std: float | None = None) -> None:
+    def __init__(
+        self, obs_dim: int, latent_dim: int, action_dim: int, config: PolicyConfig, init_std: float | Sequence[float] | None = None
+    ) -> None:
         super().__init__()
         self.obs_dim, self.latent_dim, self.action_dim = obs_dim, latent_dim, action_dim
         self.obs_normalizer = RunningNormalizer(obs_dim)
         self.net = mlp(obs_dim + latent_dim, config.low_level_hidden, action_dim, out_gain=0.01)
-        log_std = config.init_log_std if init_std is None else math.log(init_std)
-        self.log_std = nn.Parameter(torch.full((action_dim,), log_std))
+        if init_std is None:
+            log_std = torch.full((action_dim,), config.init_log_std)
+        else:
+            log_std = torch.log(torch.as_tensor(init_std, dtype=torch.float32)).expand(action_dim).clone()
+        self.log_std = nn.Parameter(log_std)
 
     def forward(self, normalised_obs: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([normalised_obs, latent], dim=-1))
@@ -97,8 +101,8 @@ class HierarchicalActorCritic(GaussianActorCritic):
     The high level reads every character's whole observation; a low level reads only the first
     ``low_level_obs_dims[i]`` entries of its character's observation (its own body's state, so the
     same low level works in pretraining and in any pair), default the whole observation.
-    ``init_stds``: a morphology's initial action std where it declares one (``config.init_log_std``
-    otherwise).
+    ``init_stds``: a morphology's initial action std where it declares one, for all its actions or
+    one per action (``config.init_log_std`` otherwise).
     """
 
     def __init__(
@@ -109,7 +113,7 @@ class HierarchicalActorCritic(GaussianActorCritic):
         critic_obs_dim: int,
         config: PolicyConfig | None = None,
         low_level_obs_dims: Sequence[int] | None = None,
-        init_stds: Mapping[str, float] | None = None,
+        init_stds: Mapping[str, float | Sequence[float]] | None = None,
     ) -> None:
         super().__init__()
         config = config or PolicyConfig()
@@ -187,7 +191,7 @@ class PrivilegedImitationPolicy(GaussianActorCritic):
     kept (the encoder is discarded), so the latent space is what the transfer's high level drives.
 
     Actor observation per character: ``[own obs (obs_dim), reference (reference_dim)]``.
-    ``init_std``: the morphology's initial action std (``config.init_log_std`` when ``None``).
+    ``init_std``: the morphology's initial action std, one or one per action (``config.init_log_std`` when ``None``).
     """
 
     def __init__(
@@ -199,7 +203,7 @@ class PrivilegedImitationPolicy(GaussianActorCritic):
         action_dim: int,
         critic_obs_dim: int,
         config: PolicyConfig | None = None,
-        init_std: float | None = None,
+        init_std: float | Sequence[float] | None = None,
     ) -> None:
         super().__init__()
         config = config or PolicyConfig()
