@@ -230,8 +230,8 @@ def _exploration_std() -> dict[str, float]:
 
     Standing in the neutral pose is open loop, so the policy's default noise on the legs topples the
     body before an episode lasts long enough to learn balance; the arms take the larger noise without
-    a fall (docs/results.md). A std this small everywhere keeps the arms still: PPO's step, held to
-    its KL target, moves every mean by a fraction of its std, so the arms' targets barely move.
+    a fall (docs/results.md). A step that PPO holds to its KL target moves each action's mean by a
+    fraction of that action's std, so one small std everywhere would hold the arms to the ankles' pace.
     """
     arms = {
         f"{body}_{axis}": 0.2
