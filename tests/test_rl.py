@@ -185,6 +185,7 @@ def test_a_body_that_declares_an_exploration_std_starts_from_it_the_others_from_
 
 def test_the_humans_explore_with_their_arms_four_times_wider_than_with_legs_and_trunk():
     from buddy_warp.embodiments import get_embodiment
+    from buddy_warp.embodiments.catalog import describe
 
     for name in ("humanoid", "child"):
         body = get_embodiment(name)
@@ -195,6 +196,9 @@ def test_the_humans_explore_with_their_arms_four_times_wider_than_with_legs_and_
         assert arm.sum() == 24  # collar, shoulder, elbow and wrist, three hinges each, both sides
         np.testing.assert_array_equal(std[arm], 0.2)
         np.testing.assert_array_equal(std[~arm], 0.05)
+        listed = {j["name"]: j["exploration_std"] for j in describe(body)["actuated_joints"]}
+        assert listed["r_elbow_y"] == 0.2 and listed["l_ankle_x"] == 0.05
+    assert all(j["exploration_std"] is None for j in describe(get_embodiment("stretch"))["actuated_joints"])
     # the transfer's hierarchy starts each body's low level from its declared stds
     from types import SimpleNamespace
 

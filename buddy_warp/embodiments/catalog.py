@@ -24,7 +24,9 @@ def get_embodiment(name: str) -> Embodiment:
 
 
 def describe(embodiment: Embodiment) -> dict:
-    """The JSON summary of one embodiment, measured on the built model."""
+    """The JSON summary of one embodiment, measured on the built model; a joint's ``exploration_std``
+    is ``None`` where the body leaves it to the policy's default."""
+    stds = embodiment.exploration_std_array
     return {
         "name": embodiment.name,
         "description": embodiment.description,
@@ -44,7 +46,8 @@ def describe(embodiment: Embodiment) -> dict:
         },
         "actuated_joints": [
             {"name": j.name, "mode": j.mode, "kp": j.kp, "kd": j.kd, "effort_limit": j.effort_limit,
-             "neutral": j.neutral, "action_scale": round(j.action_scale, 4)}
-            for j in embodiment.actuated_joints
+             "neutral": j.neutral, "action_scale": round(j.action_scale, 4),
+             "exploration_std": None if stds is None else float(stds[k])}
+            for k, j in enumerate(embodiment.actuated_joints)
         ],
     }  # fmt: skip
