@@ -21,8 +21,8 @@ WRISTS = ("l_wrist", "r_wrist")
 
 @dataclass(frozen=True)
 class HandTargets:
-    """The bodies a body's hand commands are for: ``bodies`` [H] (body index within one agent),
-    ``offsets`` [H, 3] (body frame), and ``wrists`` [H] tuples of the demonstrator's wrists each stands for."""
+    """A body's hands: the points ``bodies`` [H] (body index within one agent) + ``offsets`` [H, 3]
+    (body frame), and ``wrists`` [H] tuples of the demonstrator's wrists each stands for."""
 
     bodies: tuple[int, ...]
     offsets: np.ndarray

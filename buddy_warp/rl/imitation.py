@@ -15,8 +15,8 @@ hand h's planar offset from the root in the heading frame and height (``buddy_wa
 p_ref_h the retargeted demonstration's. The hand term pays for the hands where the partner needs
 them, which a mean over every hinge's error barely notices for a body with many more hinges in its
 legs and trunk than in its arms; its scale is wide enough that hands held at the neutral pose (a
-humanoid's spread arms) still feel which way the reference is. (In a world that ends at this step the env has already reset it,
-so that one reward reads the new episode's first state.)
+humanoid's spread arms) still feel which way the reference is. (In a world that ends at this step
+the env has already reset it, so that one reward reads the new episode's first state.)
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ class MotionImitationTask:
     """Runner-compatible env: ``obs_dims``, ``action_dims``, ``critic_obs_dim``, ``reset``, ``step``.
 
     ``reference_q`` [2, T, coords]: each character's reference joint coordinates; ``reference_hands``
-    [2, T, H, 3]: where the reference puts the hands of ``hands`` (``hands.reference_hand_points``)."""
+    [2, T, H, 3]: where the reference puts the hands of ``hands`` (``buddy_warp.rl.hands.reference_hand_points``)."""
 
     def __init__(
         self,
