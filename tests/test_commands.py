@@ -96,6 +96,11 @@ def numpy_yaw(q: np.ndarray) -> np.ndarray:
     return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+def numpy_heading_frame(d: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Planar vectors d [W, 2] turned by -yaw [W] into the heading frame, float64."""
+    return np.stack([np.cos(yaw) * d[:, 0] + np.sin(yaw) * d[:, 1], -np.sin(yaw) * d[:, 0] + np.cos(yaw) * d[:, 1]], 1)
+
+
 def numpy_hand_points(body_q: np.ndarray, slot, bodies, offsets) -> np.ndarray:
     """[W, H, 3] float64: each hand point's planar offset from the root in its heading frame, and height."""
     root = body_q[:, slot.root_body]
@@ -108,8 +113,7 @@ def numpy_hand_points(body_q: np.ndarray, slot, bodies, offsets) -> np.ndarray:
         u, wq = r[:, :3], r[:, 3:4]
         tq = 2 * np.cross(u, np.broadcast_to(off, u.shape))
         point = hand[:, :3] + off + wq * tq + np.cross(u, tq)
-        d = point[:, :2] - root[:, :2]
-        planar = np.stack([np.cos(yaw) * d[:, 0] + np.sin(yaw) * d[:, 1], -np.sin(yaw) * d[:, 0] + np.cos(yaw) * d[:, 1]], 1)
+        planar = numpy_heading_frame(point[:, :2] - root[:, :2], yaw)
         out.append(np.concatenate([planar, point[:, 2:3]], axis=1))
     return np.stack(out, axis=1)
 
@@ -251,8 +255,7 @@ def test_the_imitation_reward_matches_a_float64_reference_over_the_position_driv
         hand_terms = []
         for h, wrists in enumerate(hands.wrists):
             point = np.mean([targets.points[frame, targets.names.index(w)] for w in wrists], axis=0)
-            d = point[:, :2] - targets.points[frame, 0, :2]
-            planar = np.stack([np.cos(yaw) * d[:, 0] + np.sin(yaw) * d[:, 1], -np.sin(yaw) * d[:, 0] + np.cos(yaw) * d[:, 1]], 1)
+            planar = numpy_heading_frame(point[:, :2] - targets.points[frame, 0, :2], yaw)
             err = ((held[:, h, :2] - planar) ** 2).sum(1) + (held[:, h, 2] - point[:, 2]) ** 2
             hand_terms.append(np.exp(-err / task.hand_scale**2))
         want += 0.5 * (0.5 * np.exp(-task.w_joint * joint) + 0.3 * np.exp(-task.w_root * root) + 0.2 * np.mean(hand_terms, axis=0))
