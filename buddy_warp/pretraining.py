@@ -23,7 +23,7 @@ from buddy_warp.atomic import atomic_path, write_text_atomic
 from buddy_warp.clip import InteractionClip
 from buddy_warp.errors import BuddyError
 from buddy_warp.retarget import ik_retarget, retarget_targets
-from buddy_warp.rl.commands import CommandTrackingTask
+from buddy_warp.rl.commands import CommandNoise, CommandTrackingTask
 from buddy_warp.rl.hands import hand_targets, reference_hand_points
 from buddy_warp.rl.imitation import MotionImitationTask, evaluate_imitation
 from buddy_warp.rl.modules import PrivilegedImitationPolicy
@@ -74,7 +74,8 @@ def make_task(agent: str, task_name: str, clips: list[InteractionClip], worlds: 
     env = pipeline.make_env((agent, agent), pipeline.placeholder_graph(clip), worlds, device, seed)
     if task_name == "commands":
         print(f"commands from {clip.num_frames} library frames retargeted to {agent}", file=sys.stderr)
-        task = CommandTrackingTask(env, clips, seed=seed)
+        spread = env.embodiments[0].command_spread
+        task = CommandTrackingTask(env, clips, noise=None if spread is None else CommandNoise(*spread), seed=seed)
     else:
         print(f"retargeting {clip.num_frames} library frames to {agent} by IK", file=sys.stderr)
         reference = torch.as_tensor(np.stack([ik_retarget(clip, person, agent) for person in range(2)]))

@@ -174,6 +174,20 @@ def test_noise_off_gives_the_demonstrated_commands(task):
     torch.testing.assert_close(obs["agent"][1][:, quiet.proprio_dim :], quiet.commands[1][frame])
 
 
+def test_the_commands_pretraining_draws_offsets_with_the_spread_its_body_declares():
+    from buddy_warp.pretraining import make_task
+
+    declared = get_embodiment("go2ar").command_spread
+    assert declared is not None and declared[0] > CommandNoise().velocity
+    assert get_embodiment("stretch").command_spread is None
+    for agent, expected in (("go2ar", CommandNoise(*declared)), ("stretch", CommandNoise())):
+        task, _ = make_task(agent, "commands", library(), 2, "cpu", 0)
+        assert task.noise == expected
+        scale = task._noise_scale.numpy()
+        np.testing.assert_allclose(scale[:3], [expected.velocity, expected.velocity, expected.yaw_rate], rtol=1e-6)
+        np.testing.assert_allclose(scale[3:], expected.hand, rtol=1e-6)
+
+
 def test_pretrain_writes_a_low_level_that_fits_the_transfer_hierarchy(tmp_path, capsys):
     from train.pretrain import main
 

@@ -39,6 +39,7 @@ def describe(embodiment: Embodiment) -> dict:
         "morphology_length": round(embodiment.morphology_length, 4),
         "fall_height": embodiment.fall_height,
         "root_body": embodiment.root_body,
+        "command_spread": None if embodiment.command_spread is None else list(embodiment.command_spread),
         "bodies": list(embodiment.body_names),
         "end_effectors": {e.vertex: e.role for e in embodiment.end_effectors},
         "vertices": {

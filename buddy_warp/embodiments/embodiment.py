@@ -156,6 +156,11 @@ class Embodiment:
     name (``"default"`` for the rest), for a body that topples under the policy's default exploration
     noise (``None``: the policy's default for every joint).
 
+    ``command_spread``: the standard deviations of the per-episode command offsets in the commands
+    pretraining (planar velocity m/s, yaw rate rad/s, hand target m; ``rl.commands.CommandNoise``), for
+    a body that must learn speeds and turns the demonstrations command too little of at its size
+    (``None``: the task's defaults).
+
     ``fine_tune_pretrained``: whether a transfer goes on training the body's pretrained low level
     with the high level (the paper's default) or keeps it as pretrained, the high level then steering
     it through the latent alone: for a body whose balance a small drift of its joint targets breaks.
@@ -174,6 +179,7 @@ class Embodiment:
     contact_capacity: int = 48
     constraint_capacity: int = 200
     exploration_std: dict[str, float] | None = field(default=None, repr=False)
+    command_spread: tuple[float, float, float] | None = None
     fine_tune_pretrained: bool = True
 
     # -- the model -------------------------------------------------------------------------------

@@ -50,6 +50,9 @@ def go2ar() -> Embodiment:
         # episodes, before it has learned anything; the arm keeps its reach.
         action_scale={**{f"{leg}_{j}": 0.3 for leg in LEGS for j in ("hip", "thigh", "calf")}, "default": 0.8},
         mjcf=(ASSET_DIR / "go2ar.xml").read_text,
+        # The demonstrations scaled to its size command a few cm/s: around them standing still earns
+        # nearly all the velocity reward, so the low level would never learn to walk.
+        command_spread=(0.4, 0.6, 0.05),
         contact_capacity=48,
         constraint_capacity=160,
     )
