@@ -155,11 +155,13 @@ def bench_full_graph(worlds: int, device: str, sync, rng) -> dict[str, dict[str,
     if device != "cpu":
         # the kernel alone, without the Python call around its launch: ten calls captured as one
         # CUDA graph and replayed
-        with wp.ScopedCapture(device=device) as capture:
-            for _ in range(10):
-                full_graph_features(wa, wb, out=wout)
-        replay = time_call(lambda: wp.capture_launch(capture.graph), sync)
-        times["warp_kernel"] = {key: value / 10 if key != "repeats" else value for key, value in replay.items()}
+        for layout in (None, *LAYOUTS):
+            with wp.ScopedCapture(device=device) as capture:
+                for _ in range(10):
+                    full_graph_features(wa, wb, out=wout, layout=layout)
+            replay = time_call(lambda: wp.capture_launch(capture.graph), sync)
+            key = "warp_kernel" if layout is None else f"warp_kernel_{layout}"
+            times[key] = {k: value / 10 if k != "repeats" else value for k, value in replay.items()}
         # the floor: the bytes the kernel must move (read both characters, write every feature) at
         # the bandwidth of a device-to-device copy measured here
         moved = pa.numel() * 4 * 2 + out.numel() * 4
@@ -236,6 +238,11 @@ def print_table(rows: list[dict]) -> None:
             + (f"{t['warp'] / t['bandwidth_floor']:12.2f}" if "bandwidth_floor" in t else f"{'-':>12}")
             + (f"{t['warp_kernel'] / t['bandwidth_floor']:14.2f}" if "warp_kernel" in t else f"{'-':>14}")
         )
+    for r in rows:
+        t = {name: timing["median"] for name, timing in r["timings"].items()}
+        if "bandwidth_floor" in t:
+            alone = ", ".join(f"{layout} {t[f'warp_kernel_{layout}'] / t['bandwidth_floor']:.2f}x" for layout in LAYOUTS)
+            print(f"full graph, B = {r['worlds']}: each layout's kernel alone over the floor: {alone}")
 
 
 @report_errors

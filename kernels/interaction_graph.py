@@ -61,12 +61,16 @@ def full_graph_element_kernel(
     pos_b: wp.array2d(dtype=wp.vec3),  # [B, Nb]
     features: wp.array3d(dtype=wp.float32),  # [B, Na*Nb, 6]
 ):
-    # one thread per output float (world b, flat index f = e * 6 + c): neighbouring GPU threads
-    # write neighbouring addresses, so the writes, nearly all of the traffic, coalesce
-    b, f = wp.tid()
+    # one thread per output float, flat index t = (b * Na*Nb + e) * 6 + c, of a one-dimensional
+    # launch: neighbouring GPU threads write neighbouring addresses, so the writes, nearly all of the
+    # traffic, coalesce; the 32-bit thread index decodes with 32-bit divisions, the first by a constant
+    t = wp.tid()
     nb = pos_b.shape[1]
-    e = f // 6
-    c = f - 6 * e
+    edges = pos_a.shape[1] * nb
+    f = t // 6
+    c = t - 6 * f
+    b = f // edges
+    e = f - b * edges
     i = e // nb
     pa = pos_a[b, i]
     pb = pos_b[b, e - i * nb]
@@ -177,7 +181,9 @@ def full_graph_features(pos_a: ArrayLike, pos_b: ArrayLike, out: ArrayLike | Non
     if layout == "edge":
         dim, kernel = worlds * na * nb, full_graph_edge_kernel
     elif layout == "element":
-        dim, kernel = (worlds, na * nb * FEATURE_DIM), full_graph_element_kernel
+        dim, kernel = worlds * na * nb * FEATURE_DIM, full_graph_element_kernel
+        if dim >= 2**31:
+            raise ValueError(f"layout 'element' indexes its {dim} output values with 32-bit threads: use 'edge'")
     else:
         dim, kernel = (worlds, na), full_graph_kernel
     wp.launch(kernel, dim=dim, inputs=[a, b], outputs=[features], device=device)

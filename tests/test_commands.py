@@ -101,28 +101,58 @@ def numpy_heading_frame(d: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     return np.stack([np.cos(yaw) * d[:, 0] + np.sin(yaw) * d[:, 1], -np.sin(yaw) * d[:, 0] + np.cos(yaw) * d[:, 1]], 1)
 
 
+def numpy_body_point(body: np.ndarray, offset) -> np.ndarray:
+    """World position [W, 3] of the point at ``offset`` [3] in the frame of body poses ``body`` [W, 7], float64."""
+    r = body[:, 3:7]
+    # v' = v + 2 w (u x v) + 2 u x (u x v), u the vector part
+    u, wq = r[:, :3], r[:, 3:4]
+    tq = 2 * np.cross(u, np.broadcast_to(offset, u.shape))
+    return body[:, :3] + offset + wq * tq + np.cross(u, tq)
+
+
 def numpy_hand_points(body_q: np.ndarray, slot, bodies, offsets) -> np.ndarray:
     """[W, H, 3] float64: each hand point's planar offset from the root in its heading frame, and height."""
     root = body_q[:, slot.root_body]
     yaw = numpy_yaw(root[:, 3:7])
     out = []
     for b, off in zip(bodies, offsets):
-        hand = body_q[:, slot.body_offset + b]
-        r = hand[:, 3:7]
-        # v' = v + 2 w (u x v) + 2 u x (u x v), u the vector part
-        u, wq = r[:, :3], r[:, 3:4]
-        tq = 2 * np.cross(u, np.broadcast_to(off, u.shape))
-        point = hand[:, :3] + off + wq * tq + np.cross(u, tq)
+        point = numpy_body_point(body_q[:, slot.body_offset + b], off)
         planar = numpy_heading_frame(point[:, :2] - root[:, :2], yaw)
         out.append(np.concatenate([planar, point[:, 2:3]], axis=1))
     return np.stack(out, axis=1)
 
 
-def reference_reward(task: CommandTrackingTask, obs: dict, frame: np.ndarray, actions, previous, offsets) -> np.ndarray:
-    """The module docstring's reward in float64 numpy from the env's bodies and observation."""
+def numpy_foot_heights(body_q: np.ndarray, slot, body) -> np.ndarray:
+    """[W, F] float64: the height of each foot vertex of ``body`` (end effectors of role foot)."""
+    feet = [body.vertex(e.vertex) for e in body.end_effectors if e.role == "foot"]
+    return np.stack([numpy_body_point(body_q[:, slot.body_offset + body.body_index(v.body)], np.array(v.offset))[:, 2]
+                     for v in feet], axis=1)  # fmt: skip
+
+
+def numpy_touchdowns(air: np.ndarray, touching: np.ndarray, dt: float, target: float) -> np.ndarray:
+    """One step of air-time bookkeeping in float64, ``air`` [W, F] updated in place; returns [W] the sum
+    of (air time + dt - target) over the feet that land now."""
+    paid = np.zeros(air.shape[0])
+    for w in range(air.shape[0]):
+        for f in range(air.shape[1]):
+            if touching[w, f]:
+                if air[w, f] > 0:
+                    paid[w] += air[w, f] + dt - target
+                air[w, f] = 0.0
+            else:
+                air[w, f] += dt
+    return paid
+
+
+def reference_reward(task: CommandTrackingTask, obs: dict, frame: np.ndarray, actions, previous, offsets, air) -> np.ndarray:
+    """The module docstring's reward in float64 numpy from the env's bodies and observation; ``air``
+    [2, W, F], the feet's air times, is advanced in place."""
     w = CommandReward()
     env = task.env
     body_q = env.body_q.detach().numpy().astype(np.float64)
+    body = env.embodiments[0]
+    standing = np.array([body.neutral.vertex_positions[e.vertex][2] for e in body.end_effectors if e.role == "foot"])
+    threshold = standing - body.neutral.lowest + w.contact_margin
     total = np.zeros(env.num_worlds)
     for a in range(2):
         own = obs["agent"][a].numpy().astype(np.float64)
@@ -135,6 +165,9 @@ def reference_reward(task: CommandTrackingTask, obs: dict, frame: np.ndarray, ac
         rate = ((np.clip(actions[a], -1, 1) - previous[a]) ** 2).mean(1)
         upright = np.clip(own[:, 6], 0, None)
         total += w.w_velocity * velocity + w.w_yaw * turning + w.w_hand * hand_term + w.w_upright * upright - w.w_action_rate * rate
+        touching = numpy_foot_heights(body_q, env.slots[a], body) < threshold
+        moving = np.linalg.norm(cmd[:, :2], axis=1) > w.air_command_speed
+        total += w.w_air * numpy_touchdowns(air[a], touching, env.policy_dt, w.air_target) * moving
     return 0.5 * total
 
 
@@ -154,6 +187,8 @@ def test_the_reward_matches_a_float64_reference_of_the_env_state_and_offsets_red
     task.reset()
     g = torch.Generator().manual_seed(3)
     previous = [np.zeros((3, d)) for d in task.action_dims]
+    air = task.feet.air.numpy().astype(np.float64)
+    assert air.shape == (2, 3, 4) and not air.any()
     for _ in range(5):
         actions = [torch.randn(3, d, generator=g) * 0.5 for d in task.action_dims]
         offsets = [o.numpy().astype(np.float64).copy() for o in task._offsets]
@@ -161,10 +196,32 @@ def test_the_reward_matches_a_float64_reference_of_the_env_state_and_offsets_red
         obs, reward, done, info = task.step(actions)
         # the state the reward read is the one the step leaves (its observation's own-body part)
         own = {"agent": [o[:, : task.proprio_dim] for o in obs["agent"]]}
-        expected = reference_reward(task, own, info["frame"].long().numpy(), [a.numpy() for a in actions], previous, offsets)
+        air[:, done.numpy()] = 0.0
+        frame = info["frame"].long().numpy()
+        expected = reference_reward(task, own, frame, [a.numpy() for a in actions], previous, offsets, air)
         np.testing.assert_allclose(reward.numpy(), expected, rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(task.feet.air.numpy(), air, rtol=1e-5, atol=1e-6)
         torch.testing.assert_close(task._offsets[:, ~done], before[:, ~done])
         previous = [np.clip(a.numpy(), -1, 1) for a in actions]
+
+
+def test_air_time_pays_each_landing_foot_its_swing_beyond_the_target_as_a_float64_loop_does(task):
+    from buddy_warp.rl.commands import FootContacts
+
+    feet = FootContacts(task.env, 0.02)
+    rng = np.random.default_rng(4)
+    air, payments = np.zeros((3, feet.count)), []
+    for _ in range(80):
+        touching = rng.random((3, feet.count)) < 0.08
+        # heights on either side of each foot's contact threshold
+        heights = torch.as_tensor(np.where(touching, -1.0, 1.0) * 0.01 + feet._threshold.numpy(), dtype=torch.float32)
+        feet.heights = lambda a, h=heights: h
+        paid = feet.touchdowns(0, 1 / 60, 0.3)
+        np.testing.assert_allclose(paid.numpy(), numpy_touchdowns(air, touching, 1 / 60, 0.3), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(feet.air[0].numpy(), air, rtol=1e-5, atol=1e-6)
+        payments += list(paid.numpy())
+    # swings both longer and shorter than the target were paid, and the other character kept none
+    assert max(payments) > 0 and min(payments) < 0 and not feet.air[1].any()
 
 
 def test_noise_off_gives_the_demonstrated_commands(task):

@@ -18,8 +18,14 @@ so the latent space is what the transfer's high level steers.
 Reward per world, the mean over both characters of
 ``w_velocity exp(-|v_xy - c_v|^2 / s_v^2) + w_yaw exp(-(w_z - c_w)^2 / s_w^2)
 + w_hand mean_h exp(-|p_h - c_h|^2 / s_h^2) + w_upright max(0, z_z)
-- w_action_rate mean((a_t - a_{t-1})^2)``, where z_z is the vertical component of the root's up
-axis. Falls end the episode (the env's termination), which forfeits the reward still to come.
+- w_action_rate mean((a_t - a_{t-1})^2) + w_air [|c_v| > v_air] sum_f [touchdown_f] (t_air,f - t_target)``,
+where z_z is the vertical component of the root's up axis. The last term, for a body with feet,
+pays each foot at the step it touches down for the time it was in the air beyond ``t_target``
+(and charges a shorter swing), while the command asks for motion: without it, shuffling or
+standing earns the velocity terms' partial credit, and the swing of a walking gait is rare under
+random exploration. A foot touches the floor when its end-effector vertex is lower than in the
+neutral pose standing, plus ``contact_margin``. Falls end the episode (the env's termination),
+which forfeits the reward still to come.
 """
 
 from __future__ import annotations
@@ -31,7 +37,7 @@ import torch
 
 from buddy_warp.clip import InteractionClip
 from buddy_warp.env import ROOT_ANGULAR_VELOCITY, ROOT_LINEAR_VELOCITY, ROOT_Z_AXIS, InteractionEnv
-from buddy_warp.quat import rotate_z, yaw_of
+from buddy_warp.quat import quat_rotate, rotate_z, yaw_of
 from buddy_warp.retarget import retarget_targets
 from buddy_warp.rl.hands import HandPoints, HandTargets, hand_targets, reference_hand_points
 from buddy_warp.rl.imitation import proprioceptive_dims
@@ -61,9 +67,51 @@ class CommandReward:
     w_hand: float = 0.3
     w_upright: float = 0.1
     w_action_rate: float = 0.05
+    w_air: float = 0.5
     velocity_scale: float = 0.3  # m/s
     yaw_scale: float = 0.6  # rad/s
     hand_scale: float = 0.12  # m
+    air_target: float = 0.3  # s
+    air_command_speed: float = 0.1  # m/s
+    contact_margin: float = 0.02  # m
+
+
+class FootContacts:
+    """The feet of each character of ``env`` (its body's end effectors of role ``"foot"``): whether
+    each touches the floor, and how long each has been in the air."""
+
+    def __init__(self, env: InteractionEnv, margin: float) -> None:
+        self.env = env
+        body = env.embodiments[0]
+        feet = [body.vertex(e.vertex) for e in body.end_effectors if e.role == "foot"]
+        self.count = len(feet)
+        standing = [body.neutral.vertex_positions[v.name][2] - body.neutral.lowest for v in feet]
+        self._threshold = torch.tensor([h + margin for h in standing], device=env.device)  # [F]
+        self._offsets = torch.tensor([v.offset for v in feet], dtype=torch.float32, device=env.device).reshape(-1, 3)
+        self._bodies = [torch.tensor([slot.body_offset + body.body_index(v.body) for v in feet], device=env.device,
+                                     dtype=torch.long) for slot in env.slots]  # fmt: skip
+        self.air = torch.zeros(2, env.num_worlds, self.count, device=env.device)  # s
+
+    def heights(self, a: int) -> torch.Tensor:
+        """Character a's feet's heights above the floor [W, F] (their vertices' z)."""
+        feet = self.env.body_q[:, self._bodies[a]]  # [W, F, 7]
+        return (feet[..., :3] + quat_rotate(feet[..., 3:7], self._offsets.expand_as(feet[..., :3])))[..., 2]
+
+    def touchdowns(self, a: int, dt: float, target: float) -> torch.Tensor:
+        """Advance character a's air times by one step of ``dt`` s and return, per world [W], the sum
+        over its feet that touch down at this step of (air time, this step included, - ``target``);
+        a foot on the floor has no air time."""
+        touching = self.heights(a) < self._threshold
+        air = self.air[a]
+        landing = touching & (air > 0)
+        air.add_(dt)
+        paid = ((air - target) * landing).sum(1)
+        air.masked_fill_(touching, 0.0)
+        return paid
+
+    def clear(self, mask: torch.Tensor) -> None:
+        """No air time in the worlds of ``mask`` [W] (a new episode)."""
+        self.air.masked_fill_(mask[None, :, None], 0.0)
 
 
 def library_commands(clip: InteractionClip, person: int, agent: str, horizon: int = 10) -> tuple[np.ndarray, HandTargets]:
@@ -132,6 +180,7 @@ class CommandTrackingTask:
         self._offsets = torch.zeros(2, env.num_worlds, self.command_dim, device=env.device)
         self._previous = [torch.zeros(env.num_worlds, d, device=env.device) for d in env.action_dims]
         self.hand_positions = HandPoints(env, self.hands)
+        self.feet = FootContacts(env, self.weights.contact_margin)
 
     def _redraw(self, mask: torch.Tensor) -> None:
         """New per-episode command offsets and no previous action in the worlds of ``mask`` [W]."""
@@ -151,12 +200,14 @@ class CommandTrackingTask:
 
     def reset(self) -> dict:
         obs = self.env.reset()
-        self._redraw(torch.ones(self.num_worlds, dtype=torch.bool, device=self.env.device))
+        everywhere = torch.ones(self.num_worlds, dtype=torch.bool, device=self.env.device)
+        self._redraw(everywhere)
+        self.feet.clear(everywhere)
         return self._observe(obs)
 
     def tracking_reward(self, obs: dict, frame: torch.Tensor, actions: list[torch.Tensor]) -> torch.Tensor:
         """Mean reward of the two characters for the state ``obs`` (the env's) at reference ``frame`` [W]
-        after ``actions`` -> [W]."""
+        after ``actions`` -> [W]. Advances the feet's air times: once per step."""
         w = self.weights
         total = torch.zeros(self.num_worlds, device=self.env.device)
         for a in range(2):
@@ -173,10 +224,15 @@ class CommandTrackingTask:
                 + w.w_upright * own[:, UP_Z].clamp_min(0.0)
                 - w.w_action_rate * rate
             )
+            if self.feet.count:
+                moving = (cmd[:, :2] ** 2).sum(1) > w.air_command_speed**2
+                total += w.w_air * self.feet.touchdowns(a, self.env.policy_dt, w.air_target) * moving
         return 0.5 * total
 
     def step(self, actions: list[torch.Tensor]):
         obs, _, done, info = self.env.step(actions)
+        # a world the env has reset starts its feet on the floor, not in a swing of the last episode
+        self.feet.clear(done)
         reward = self.tracking_reward(obs, info["frame"], actions)
         for prev, act in zip(self._previous, actions):
             prev.copy_(act.clamp(-1.0, 1.0))
