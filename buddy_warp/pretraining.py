@@ -23,7 +23,7 @@ from buddy_warp.atomic import atomic_path, write_text_atomic
 from buddy_warp.clip import InteractionClip
 from buddy_warp.errors import BuddyError
 from buddy_warp.retarget import ik_retarget, retarget_targets
-from buddy_warp.rl.commands import CommandNoise, CommandTrackingTask
+from buddy_warp.rl.commands import CommandNoise, CommandTrackingTask, evaluate_commands
 from buddy_warp.rl.hands import hand_targets, reference_hand_points
 from buddy_warp.rl.imitation import MotionImitationTask, evaluate_imitation
 from buddy_warp.rl.modules import PrivilegedImitationPolicy
@@ -93,11 +93,11 @@ def make_task(agent: str, task_name: str, clips: list[InteractionClip], worlds: 
 def evaluate_pretraining(
     out: Path, agent: str, task_name: str, clips: list[InteractionClip], worlds: int, seconds: float, device: str, seed: int
 ) -> dict[str, Any]:
-    """Play the last policy of the imitation pretraining in ``out`` deterministically in ``worlds``
-    fresh worlds for ``seconds`` (``evaluate_imitation``); write ``out/evaluation.json`` atomically and
-    return it. The checkpoint must be a pretraining of ``agent`` on ``task_name``."""
-    if task_name != "imitation":
-        raise BuddyError("--evaluate: only the imitation task has an evaluation")
+    """Play the last policy of the pretraining in ``out`` deterministically in ``worlds`` fresh worlds
+    for ``seconds``: its falls and tracking reward (``evaluate_imitation``) and, for the commands task,
+    how far it follows its commands, beside the zero action's figures (``evaluate_commands``). Write
+    ``out/evaluation.json`` atomically and return it. The checkpoint must be a pretraining of
+    ``agent`` on ``task_name``."""
     if worlds < 1 or not seconds > 0:
         raise BuddyError(f"--eval-worlds {worlds} / --eval-seconds {seconds}: both must be positive")
     checkpoint = out / CHECKPOINT_NAME
@@ -112,7 +112,14 @@ def evaluate_pretraining(
     policy.load_state_dict(state["policy"])
     policy.to(device)
     steps = max(1, round(seconds / task.env.policy_dt))
-    result = {"agent": agent, "iteration": int(state["iteration"]), "device": device,
-              "physics": task.env.physics, **evaluate_imitation(task, policy, steps)}
+    result = {"agent": agent, "task": task_name, "iteration": int(state["iteration"]), "device": device,
+              "physics": task.env.physics}
+    if task_name == "commands":
+        result.update(evaluate_commands(task, policy, steps))
+        # the same fresh worlds and command offsets for the zero action
+        task, _ = make_task(agent, task_name, clips, worlds, device, seed)
+        result["zero_action"] = evaluate_commands(task, None, steps)
+    else:
+        result.update(evaluate_imitation(task, policy, steps))
     write_text_atomic(out / EVALUATION_NAME, json.dumps(result, indent=2) + "\n")
     return result

@@ -246,17 +246,25 @@ def test_the_commands_pretraining_draws_offsets_with_the_spread_its_body_declare
 
 
 def test_pretrain_writes_a_low_level_that_fits_the_transfer_hierarchy(tmp_path, capsys):
+    import json
+
     from train.pretrain import main
 
-    main(["--agent", "stretch", "--scenes", "handshake", "--worlds", "2", "--iterations", "1", "--out", str(tmp_path), "--no-progress"])
+    main(["--agent", "stretch", "--scenes", "handshake", "--worlds", "2", "--iterations", "1", "--out", str(tmp_path), "--no-progress",
+          "--eval-worlds", "2", "--eval-seconds", "0.2"])
     saved = torch.load(tmp_path / "low_level.pt", weights_only=False)
+    evaluation = json.loads((tmp_path / "evaluation.json").read_text())
+    assert (evaluation["task"], evaluation["worlds"], evaluation["steps"]) == ("commands", 2, 12)
+    for figures in (evaluation, evaluation["zero_action"]):
+        assert figures["speed_m_s"] >= 0.0 and figures["velocity_error_m_s"] >= 0.0 and figures["hand_error_m"] >= 0.0
     clip = scenes.generate("handshake", 0)
     env = pipeline.make_env(("stretch", "stretch"), pipeline.placeholder_graph(clip), 2, "cpu", 0, physics_threads=1)
     transfer = pipeline.make_policy(env, ("stretch", "stretch"))
     lines = pipeline.load_pretrained_low_levels(transfer, {"stretch": tmp_path / "low_level.pt"})
     assert lines == [f"stretch: loaded pretrained low level {tmp_path / 'low_level.pt'}"]
     assert saved["agent"] == "stretch" and saved["iteration"] == 1
-    assert "commands from" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "commands from" in err and "  zero action: speed " in err
 
 
 def test_pretrain_with_an_unknown_task_or_body_is_one_line_and_exit_2(tmp_path, capsys):
@@ -348,3 +356,32 @@ def test_the_imitation_evaluation_counts_every_fall_and_the_time_to_the_first():
     result = evaluate_imitation(task, policy, 5)
     assert (result["falls"], result["time_outs"], result["worlds_without_a_fall"]) == (10, 0, 0)
     assert result["mean_time_to_first_fall_s"] == 0.0
+
+
+def test_the_commands_evaluation_of_a_still_body_reads_its_commands_as_its_errors():
+    from buddy_warp.rl.commands import evaluate_commands
+
+    heading, speed, turn = 0.3, 0.5, 0.4
+    clip = moving_clip(heading, speed, turn)
+    env = pipeline.make_env(("stretch", "stretch"), pipeline.placeholder_graph(clip), 2, "cpu", 0, EnvConfig(), physics_threads=1)
+    task = CommandTrackingTask(env, [clip], noise=CommandNoise(0.0, 0.0, 0.0))
+    result = evaluate_commands(task, None, 20)  # the zero action: the wheels hold still
+    scale = body_scale(get_embodiment("stretch"), clip.positions[:, 0].astype(np.float64))
+    # person 0 walks and turns, person 1 stands: the mean over both characters
+    assert result["commanded_speed_m_s"] == pytest.approx(0.5 * scale * speed, abs=1e-4)
+    assert result["speed_m_s"] < 0.02
+    # |v - c| and |c| differ by at most |v|, step by step
+    assert abs(result["velocity_error_m_s"] - result["commanded_speed_m_s"]) <= result["speed_m_s"] + 1e-6
+    assert result["yaw_rate_error_rad_s"] == pytest.approx(0.5 * turn, abs=0.02)
+    assert (result["worlds"], result["steps"], result["falls"]) == (2, 20, 0)
+
+
+def test_a_commands_evaluation_where_every_step_ends_an_episode_has_no_motion_figures():
+    from buddy_warp.pretraining import make_task
+    from buddy_warp.rl.commands import evaluate_commands
+
+    task, policy = make_task("stretch", "commands", [scenes.generate("handshake", 0)], 2, "cpu", 0)
+    for per_agent in task.env._per_agent:
+        per_agent["fall_height"] = 10.0
+    result = evaluate_commands(task, policy, 3)
+    assert result["falls"] == 6 and result["speed_m_s"] is None and result["hand_error_m"] is None

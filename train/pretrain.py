@@ -8,9 +8,9 @@ targets of the retargeted demonstrations, randomised per episode; ``--task imita
 (``buddy_warp.rl.imitation``): the IK-retargeted joint trajectories. The encoder is discarded:
 ``OUT/low_level.pt`` holds the low level alone (parameters, action std, observation statistics),
 which ``train.transfer`` loads and fine-tunes. Checkpoints every iteration, ``--resume`` continues.
-An imitation pretraining ends with an evaluation (``--evaluate`` runs it alone on a finished run, e.g.
-one trained on a GPU, here): the mean action played in fresh worlds, its falls written to
-``OUT/evaluation.json``.
+A pretraining ends with an evaluation (``--evaluate`` runs it alone on a finished run, e.g. one
+trained on a GPU, here): the mean action played in fresh worlds, its falls and, for the commands
+task, how far it follows its commands beside the zero action, written to ``OUT/evaluation.json``.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true")
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--eval-worlds", type=int, default=16, help="worlds of the evaluation after training (imitation task)")
+    p.add_argument("--eval-worlds", type=int, default=16, help="worlds of the evaluation after training")
     p.add_argument("--eval-seconds", type=float, default=20.0, help="seconds each evaluation world plays")
     p.add_argument("--no-eval", action="store_true", help="skip the evaluation after training")
     p.add_argument("--evaluate", action="store_true",
@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"wrote {out / 'low_level.pt'} (iteration {runner.iteration}, tracking reward "
           f"{last.get('mean_reward', float('nan')):.3f})",
           file=sys.stderr)
-    if args.task == "imitation" and not args.no_eval:
+    if not args.no_eval:
         evaluate_run(args, scene_names, out)
 
 
@@ -118,6 +118,18 @@ def evaluate_run(args: argparse.Namespace, scene_names: list[str], out: Path) ->
           f"{result['falls']} falls, {result['worlds_without_a_fall']} worlds without one, mean time to the first "
           f"fall {result['mean_time_to_first_fall_s']:.1f} s, tracking reward {result['mean_tracking_reward']:.3f}"
           f" -> {out / pretraining.EVALUATION_NAME}")
+    if args.task == "commands":
+        for label, figures in (("policy", result), ("zero action", result["zero_action"])):
+            print(f"  {label}: {command_figures(figures)}", file=sys.stderr)
+
+
+def command_figures(figures: dict) -> str:
+    """One line of a commands evaluation's motion figures (``evaluate_commands``)."""
+    if figures["speed_m_s"] is None:
+        return "every step ended an episode"
+    return (f"speed {figures['speed_m_s']:.3f} m/s (commanded {figures['commanded_speed_m_s']:.3f}), velocity error "
+            f"{figures['velocity_error_m_s']:.3f} m/s, turning-rate error {figures['yaw_rate_error_rad_s']:.2f} rad/s, "
+            f"hand error {figures['hand_error_m']:.3f} m, {figures['falls']} falls")
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ from buddy_warp.env import ROOT_ANGULAR_VELOCITY, ROOT_LINEAR_VELOCITY, ROOT_Z_A
 from buddy_warp.quat import quat_rotate, rotate_z, yaw_of
 from buddy_warp.retarget import retarget_targets
 from buddy_warp.rl.hands import HandPoints, HandTargets, hand_targets, reference_hand_points
-from buddy_warp.rl.imitation import proprioceptive_dims
+from buddy_warp.rl.imitation import FallTally, proprioceptive_dims
 
 # the observation columns the command reward reads, all in the heading frame
 UP_Z = ROOT_Z_AXIS.start + 2
@@ -239,3 +239,45 @@ class CommandTrackingTask:
         self._redraw(done)
         info = dict(info, tracking=reward)
         return self._observe(obs), reward, done, info
+
+
+@torch.no_grad()
+def evaluate_commands(task: CommandTrackingTask, policy, steps: int) -> dict[str, int | float | None]:
+    """Play ``policy``'s mean action (or, with ``policy`` None, the zero action: the neutral pose
+    held) for ``steps`` policy steps in every world of ``task`` from a reset, episodes restarting as
+    in training. Returns ``FallTally``'s figures, the mean tracking reward per step and, over the
+    characters and the steps that did not end an episode, the means of: the planar speed and the
+    commanded one (m/s), the planar velocity error and the turning-rate error (their norms, m/s and
+    rad/s), and the hand targets' distance (m). A figure with no step to average is None."""
+    env = task.env
+    obs = task.reset()
+    tally = FallTally(task.num_worlds, steps, env.device)
+    tracking = torch.zeros(task.num_worlds, device=env.device)
+    names = ("speed_m_s", "commanded_speed_m_s", "velocity_error_m_s", "yaw_rate_error_rad_s", "hand_error_m")
+    sums = torch.zeros(len(names), dtype=torch.float64, device=env.device)
+    counted = 0
+    zero = [torch.zeros(task.num_worlds, d, device=env.device) for d in task.action_dims]
+    for t in range(steps):
+        if policy is None:
+            actions = zero
+        else:
+            actions = policy.split_actions(policy.act(torch.cat(obs["agent"], dim=1), deterministic=True))
+        obs, reward, done, info = task.step(actions)
+        tracking += reward
+        tally.add(t, info)
+        kept = ~done  # a world reset at this step shows its next episode's first state
+        for a in range(2):
+            own = obs["agent"][a][kept]
+            cmd = task.command(a, info["frame"])[kept]
+            hands = task.hand_positions(a)[kept] - cmd[:, 3:].reshape(-1, len(task.hands.bodies), 3)
+            columns = (
+                own[:, PLANAR_VELOCITY].norm(dim=1),
+                cmd[:, :2].norm(dim=1),
+                (own[:, PLANAR_VELOCITY] - cmd[:, :2]).norm(dim=1),
+                (own[:, YAW_RATE] - cmd[:, 2]).abs(),
+                hands.norm(dim=-1).mean(1),
+            )
+            sums += torch.stack([c.double().sum() for c in columns])
+        counted += 2 * int(kept.sum())
+    means = (sums / counted).tolist() if counted else [None] * len(names)
+    return {**tally.summary(env.policy_dt), "mean_tracking_reward": float(tracking.mean()) / steps, **dict(zip(names, means))}

@@ -126,6 +126,35 @@ class MotionImitationTask:
         return self._observe(obs), reward, done, info
 
 
+class FallTally:
+    """Per-world bookkeeping of an evaluation's episode ends over ``steps`` policy steps: falls, time-outs
+    and the step of each world's first fall."""
+
+    def __init__(self, worlds: int, steps: int, device) -> None:
+        self.steps = steps
+        self.falls = torch.zeros(worlds, dtype=torch.long, device=device)
+        self.time_outs = torch.zeros_like(self.falls)
+        self.first_fall = torch.full((worlds,), steps, dtype=torch.long, device=device)
+
+    def add(self, t: int, info: dict) -> None:
+        """Count the episode ends of step ``t`` (the env's ``info``)."""
+        fell = info["terminated"]
+        self.first_fall = torch.where(fell & (self.first_fall == self.steps), torch.full_like(self.first_fall, t), self.first_fall)
+        self.falls += fell.long()
+        self.time_outs += info["time_out"].long()
+
+    def summary(self, policy_dt: float) -> dict[str, int | float]:
+        return {
+            "worlds": int(self.falls.numel()),
+            "steps": self.steps,
+            "seconds": self.steps * policy_dt,
+            "falls": int(self.falls.sum()),
+            "time_outs": int(self.time_outs.sum()),
+            "worlds_without_a_fall": int((self.falls == 0).sum()),
+            "mean_time_to_first_fall_s": float(self.first_fall.float().mean()) * policy_dt,
+        }
+
+
 @torch.no_grad()
 def evaluate_imitation(task: MotionImitationTask, policy, steps: int) -> dict[str, int | float]:
     """Play ``policy``'s mean action (deterministic) for ``steps`` policy steps in every world of
@@ -133,28 +162,12 @@ def evaluate_imitation(task: MotionImitationTask, policy, steps: int) -> dict[st
     episode cap times it out). Returns the worlds and steps played, the episodes that ended in a fall
     and by time-out, the worlds that never fell, the mean time to a world's first fall (s, a world
     that never fell counted at the whole playback) and the mean tracking reward per step."""
-    env = task.env
     obs = task.reset()
-    W = task.num_worlds
-    falls = torch.zeros(W, dtype=torch.long, device=env.device)
-    time_outs = torch.zeros_like(falls)
-    first_fall = torch.full((W,), steps, dtype=torch.long, device=env.device)
-    tracking = torch.zeros(W, device=env.device)
+    tally = FallTally(task.num_worlds, steps, task.env.device)
+    tracking = torch.zeros(task.num_worlds, device=task.env.device)
     for t in range(steps):
         actions = policy.act(torch.cat(obs["agent"], dim=1), deterministic=True)
         obs, reward, done, info = task.step(policy.split_actions(actions))
         tracking += reward
-        fell = info["terminated"]
-        first_fall = torch.where(fell & (first_fall == steps), torch.full_like(first_fall, t), first_fall)
-        falls += fell.long()
-        time_outs += info["time_out"].long()
-    return {
-        "worlds": W,
-        "steps": steps,
-        "seconds": steps * env.policy_dt,
-        "falls": int(falls.sum()),
-        "time_outs": int(time_outs.sum()),
-        "worlds_without_a_fall": int((falls == 0).sum()),
-        "mean_time_to_first_fall_s": float(first_fall.float().mean()) * env.policy_dt,
-        "mean_tracking_reward": float(tracking.mean()) / steps,
-    }
+        tally.add(t, info)
+    return {**tally.summary(task.env.policy_dt), "mean_tracking_reward": float(tracking.mean()) / steps}
