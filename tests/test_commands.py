@@ -144,6 +144,17 @@ def numpy_touchdowns(air: np.ndarray, touching: np.ndarray, dt: float, target: f
     return paid
 
 
+def numpy_gait(touching: np.ndarray, foot_names: list[str], gait) -> np.ndarray:
+    """[W] float64: the gait score of feet ``touching`` [W, F], world by world in plain Python."""
+    score = np.zeros(touching.shape[0])
+    for w in range(touching.shape[0]):
+        states = [[bool(touching[w, foot_names.index(f)]) for f in group] for group in gait]
+        unison = np.mean([len(set(s)) == 1 for s in states])
+        alternate = len({s[0] for s in states}) > 1
+        score[w] = 0.5 * (unison + alternate)
+    return score
+
+
 def reference_reward(task: CommandTrackingTask, obs: dict, frame: np.ndarray, actions, previous, offsets, air) -> np.ndarray:
     """The module docstring's reward in float64 numpy from the env's bodies and observation; ``air``
     [2, W, F], the feet's air times, is advanced in place."""
@@ -168,6 +179,8 @@ def reference_reward(task: CommandTrackingTask, obs: dict, frame: np.ndarray, ac
         touching = numpy_foot_heights(body_q, env.slots[a], body) < threshold
         moving = np.linalg.norm(cmd[:, :2], axis=1) > w.air_command_speed
         total += w.w_air * numpy_touchdowns(air[a], touching, env.policy_dt, w.air_target) * moving
+        feet = [e.vertex for e in body.end_effectors if e.role == "foot"]
+        total += w.w_gait * numpy_gait(touching, feet, body.gait) * moving
     return 0.5 * total
 
 
@@ -222,6 +235,28 @@ def test_air_time_pays_each_landing_foot_its_swing_beyond_the_target_as_a_float6
         payments += list(paid.numpy())
     # swings both longer and shorter than the target were paid, and the other character kept none
     assert max(payments) > 0 and min(payments) < 0 and not feet.air[1].any()
+
+
+def test_the_gait_score_is_one_for_a_trot_half_for_standing_and_matches_a_plain_loop(task):
+    from buddy_warp.rl.commands import FootContacts
+
+    feet = FootContacts(task.env, 0.02)
+    body = task.env.embodiments[0]
+    names = [e.vertex for e in body.end_effectors if e.role == "foot"]
+    assert body.gait == (("FL_foot", "RR_foot"), ("FR_foot", "RL_foot"))
+    trot = np.array([[n in ("FL_foot", "RR_foot") for n in names]])
+    bound = np.array([[n.startswith("F") for n in names]])  # front feet down, hind feet up: no diagonal in unison
+    cases = np.concatenate([trot, ~trot, np.ones((1, 4), bool), np.zeros((1, 4), bool), bound,
+                            np.random.default_rng(5).random((20, 4)) < 0.5])  # fmt: skip
+    scores = []
+    for touching in cases:
+        feet.touching[1] = torch.as_tensor(np.broadcast_to(touching, (3, 4)).copy())
+        scores.append(float(feet.gait_score(1)[0]))
+    np.testing.assert_allclose(scores, numpy_gait(cases, names, body.gait), atol=1e-6)
+    assert scores[:5] == [1.0, 1.0, 0.5, 0.5, 0.0]
+    stretch = pipeline.make_env(("stretch", "stretch"), pipeline.placeholder_graph(moving_clip(0.0, 0.0, 0.0)), 2, "cpu", 0,
+                                EnvConfig(), physics_threads=1)  # fmt: skip
+    assert not FootContacts(stretch, 0.02).gait_score(0).any()  # no gait declared: no term
 
 
 def test_noise_off_gives_the_demonstrated_commands(task):
@@ -374,6 +409,7 @@ def test_the_commands_evaluation_of_a_still_body_reads_its_commands_as_its_error
     assert abs(result["velocity_error_m_s"] - result["commanded_speed_m_s"]) <= result["speed_m_s"] + 1e-6
     assert result["yaw_rate_error_rad_s"] == pytest.approx(0.5 * turn, abs=0.02)
     assert (result["worlds"], result["steps"], result["falls"]) == (2, 20, 0)
+    assert result["gait_score"] is None  # the Stretch declares no gait
 
 
 def test_a_commands_evaluation_where_every_step_ends_an_episode_has_no_motion_figures():

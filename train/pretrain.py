@@ -129,7 +129,9 @@ def command_figures(figures: dict) -> str:
         return "every step ended an episode"
     return (f"speed {figures['speed_m_s']:.3f} m/s (commanded {figures['commanded_speed_m_s']:.3f}), velocity error "
             f"{figures['velocity_error_m_s']:.3f} m/s, turning-rate error {figures['yaw_rate_error_rad_s']:.2f} rad/s, "
-            f"hand error {figures['hand_error_m']:.3f} m, {figures['falls']} falls")
+            f"hand error {figures['hand_error_m']:.3f} m, "
+            + ("" if figures["gait_score"] is None else f"gait score {figures['gait_score']:.2f}, ")
+            + f"{figures['falls']} falls")
 
 
 if __name__ == "__main__":

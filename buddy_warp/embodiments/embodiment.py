@@ -161,6 +161,10 @@ class Embodiment:
     a body that must learn speeds and turns the demonstrations command too little of at its size
     (``None``: the task's defaults).
 
+    ``gait``: groups of foot end effectors that step together, the groups in turn (a trot: the two
+    diagonals), which the commands pretraining rewards while it commands motion (``None``: no
+    gait term).
+
     ``fine_tune_pretrained``: whether a transfer goes on training the body's pretrained low level
     with the high level (the paper's default) or keeps it as pretrained, the high level then steering
     it through the latent alone: for a body whose balance a small drift of its joint targets breaks.
@@ -180,6 +184,7 @@ class Embodiment:
     constraint_capacity: int = 200
     exploration_std: dict[str, float] | None = field(default=None, repr=False)
     command_spread: tuple[float, float, float] | None = None
+    gait: tuple[tuple[str, ...], ...] | None = None
     fine_tune_pretrained: bool = True
 
     # -- the model -------------------------------------------------------------------------------

@@ -53,6 +53,7 @@ def go2ar() -> Embodiment:
         # The demonstrations scaled to its size command a few cm/s: around them standing still earns
         # nearly all the velocity reward, so the low level would never learn to walk.
         command_spread=(0.4, 0.6, 0.05),
+        gait=(("FL_foot", "RR_foot"), ("FR_foot", "RL_foot")),
         contact_capacity=48,
         constraint_capacity=160,
     )

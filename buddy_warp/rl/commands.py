@@ -18,13 +18,17 @@ so the latent space is what the transfer's high level steers.
 Reward per world, the mean over both characters of
 ``w_velocity exp(-|v_xy - c_v|^2 / s_v^2) + w_yaw exp(-(w_z - c_w)^2 / s_w^2)
 + w_hand mean_h exp(-|p_h - c_h|^2 / s_h^2) + w_upright max(0, z_z)
-- w_action_rate mean((a_t - a_{t-1})^2) + w_air [|c_v| > v_air] sum_f [touchdown_f] (t_air,f - t_target)``,
+- w_action_rate mean((a_t - a_{t-1})^2) + [|c_v| > v_air] (w_air sum_f [touchdown_f] (t_air,f - t_target)
++ w_gait g)``,
 where z_z is the vertical component of the root's up axis. The last term, for a body with feet,
 pays each foot at the step it touches down for the time it was in the air beyond ``t_target``
 (and charges a shorter swing), while the command asks for motion: without it, shuffling or
 standing earns the velocity terms' partial credit, and the swing of a walking gait is rare under
 random exploration. A foot touches the floor when its end-effector vertex is lower than in the
-neutral pose standing, plus ``contact_margin``. Falls end the episode (the env's termination),
+neutral pose standing, plus ``contact_margin``. For a body that declares a gait (``Embodiment.gait``:
+groups of feet that step together, in turn), g = (mean_G [the feet of G all touch or none does] +
+[not every group in the same state]) / 2 rewards it: 1 for a trot of the go2ar's diagonals, 1/2 for
+standing or pronking. Falls end the episode (the env's termination),
 which forfeits the reward still to come.
 """
 
@@ -68,6 +72,7 @@ class CommandReward:
     w_upright: float = 0.1
     w_action_rate: float = 0.05
     w_air: float = 0.5
+    w_gait: float = 0.2
     velocity_scale: float = 0.3  # m/s
     yaw_scale: float = 0.6  # rad/s
     hand_scale: float = 0.12  # m
@@ -91,6 +96,14 @@ class FootContacts:
         self._bodies = [torch.tensor([slot.body_offset + body.body_index(v.body) for v in feet], device=env.device,
                                      dtype=torch.long) for slot in env.slots]  # fmt: skip
         self.air = torch.zeros(2, env.num_worlds, self.count, device=env.device)  # s
+        self.touching = torch.ones(2, env.num_worlds, self.count, dtype=torch.bool, device=env.device)
+        names = [e.vertex for e in body.end_effectors if e.role == "foot"]
+        self.gait = []
+        for group in body.gait or ():
+            unknown = [f for f in group if f not in names]
+            if unknown:
+                raise ValueError(f"{body.name}: gait foot {unknown[0]!r} is not one of its feet ({', '.join(names)})")
+            self.gait.append([names.index(f) for f in group])
 
     def heights(self, a: int) -> torch.Tensor:
         """Character a's feet's heights above the floor [W, F] (their vertices' z)."""
@@ -102,6 +115,7 @@ class FootContacts:
         over its feet that touch down at this step of (air time, this step included, - ``target``);
         a foot on the floor has no air time."""
         touching = self.heights(a) < self._threshold
+        self.touching[a] = touching
         air = self.air[a]
         landing = touching & (air > 0)
         air.add_(dt)
@@ -109,9 +123,22 @@ class FootContacts:
         air.masked_fill_(touching, 0.0)
         return paid
 
+    def gait_score(self, a: int) -> torch.Tensor:
+        """How far character a's feet, as ``touchdowns`` last saw them, keep the body's gait, per world
+        [W] in [0, 1] (the module docstring's g); zero for a body without a gait."""
+        if not self.gait:
+            return torch.zeros(self.env.num_worlds, device=self.env.device)
+        touching = self.touching[a].float()
+        groups = [touching[:, g] for g in self.gait]
+        unison = torch.stack([(t.amin(1) == t.amax(1)).float() for t in groups]).mean(0)
+        first = torch.stack([t[:, 0] for t in groups])  # [G, W]
+        alternate = (first.amin(0) != first.amax(0)).float()
+        return 0.5 * (unison + alternate)
+
     def clear(self, mask: torch.Tensor) -> None:
-        """No air time in the worlds of ``mask`` [W] (a new episode)."""
+        """No air time in the worlds of ``mask`` [W] (a new episode): every foot on the floor."""
         self.air.masked_fill_(mask[None, :, None], 0.0)
+        self.touching.masked_fill_(mask[None, :, None], True)
 
 
 def library_commands(clip: InteractionClip, person: int, agent: str, horizon: int = 10) -> tuple[np.ndarray, HandTargets]:
@@ -227,6 +254,7 @@ class CommandTrackingTask:
             if self.feet.count:
                 moving = (cmd[:, :2] ** 2).sum(1) > w.air_command_speed**2
                 total += w.w_air * self.feet.touchdowns(a, self.env.policy_dt, w.air_target) * moving
+                total += w.w_gait * self.feet.gait_score(a) * moving
         return 0.5 * total
 
     def step(self, actions: list[torch.Tensor]):
@@ -248,12 +276,13 @@ def evaluate_commands(task: CommandTrackingTask, policy, steps: int) -> dict[str
     in training. Returns ``FallTally``'s figures, the mean tracking reward per step and, over the
     characters and the steps that did not end an episode, the means of: the planar speed and the
     commanded one (m/s), the planar velocity error and the turning-rate error (their norms, m/s and
-    rad/s), and the hand targets' distance (m). A figure with no step to average is None."""
+    rad/s), the hand targets' distance (m) and, for a body with a gait, its score (``gait_score``, 1
+    for the gait kept, 1/2 for standing). A figure with no step to average is None."""
     env = task.env
     obs = task.reset()
     tally = FallTally(task.num_worlds, steps, env.device)
     tracking = torch.zeros(task.num_worlds, device=env.device)
-    names = ("speed_m_s", "commanded_speed_m_s", "velocity_error_m_s", "yaw_rate_error_rad_s", "hand_error_m")
+    names = ("speed_m_s", "commanded_speed_m_s", "velocity_error_m_s", "yaw_rate_error_rad_s", "hand_error_m", "gait_score")
     sums = torch.zeros(len(names), dtype=torch.float64, device=env.device)
     counted = 0
     zero = [torch.zeros(task.num_worlds, d, device=env.device) for d in task.action_dims]
@@ -276,8 +305,11 @@ def evaluate_commands(task: CommandTrackingTask, policy, steps: int) -> dict[str
                 (own[:, PLANAR_VELOCITY] - cmd[:, :2]).norm(dim=1),
                 (own[:, YAW_RATE] - cmd[:, 2]).abs(),
                 hands.norm(dim=-1).mean(1),
+                task.feet.gait_score(a)[kept],
             )
             sums += torch.stack([c.double().sum() for c in columns])
         counted += 2 * int(kept.sum())
     means = (sums / counted).tolist() if counted else [None] * len(names)
+    if not task.feet.gait:
+        means[-1] = None
     return {**tally.summary(env.policy_dt), "mean_tracking_reward": float(tracking.mean()) / steps, **dict(zip(names, means))}
