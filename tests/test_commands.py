@@ -421,3 +421,36 @@ def test_a_commands_evaluation_where_every_step_ends_an_episode_has_no_motion_fi
         per_agent["fall_height"] = 10.0
     result = evaluate_commands(task, policy, 3)
     assert result["falls"] == 6 and result["speed_m_s"] is None and result["hand_error_m"] is None
+
+
+def test_the_open_loop_trot_moves_each_diagonal_in_turn():
+    from buddy_warp.baselines import trot_actions
+    from buddy_warp.errors import BuddyError
+
+    body = get_embodiment("go2ar")
+    names = [j.name for j in body.actuated_joints]
+
+    def at(t):
+        return dict(zip(names, trot_actions(body, t, 2.0, 0.7, 0.4)))
+
+    start, quarter = at(0.0), at(0.125)  # phase 0 and pi/2 of group 0
+    for leg in ("FL", "RR"):
+        assert start[f"{leg}_calf"] == pytest.approx(0.4) and quarter[f"{leg}_thigh"] == pytest.approx(0.7)
+    for leg in ("FR", "RL"):
+        assert start[f"{leg}_calf"] == 0.0 and quarter[f"{leg}_thigh"] == pytest.approx(-0.7)
+    moving = {f"{leg}_{j}" for leg in ("FL", "FR", "RL", "RR") for j in ("thigh", "calf")}
+    assert all(v == 0.0 for n, v in start.items() if n not in moving)  # hips and arm hold their targets
+    with pytest.raises(BuddyError, match="declares no gait"):
+        trot_actions(get_embodiment("stretch"), 0.0, 2.0, 1.0, 1.0)
+
+
+def test_the_go2ar_walks_by_an_open_loop_trot_within_its_action_space(tmp_path, capsys):
+    import json
+
+    from bench.gait import main
+
+    main(["--frequencies", "3", "--seconds", "4", "--json", str(tmp_path / "gait.json")])
+    rows = json.loads((tmp_path / "gait.json").read_text())["trots"]
+    best = max(rows, key=lambda r: abs(r["forward_m_s"]))
+    assert abs(best["forward_m_s"]) > 0.4 and abs(best["sideways_m_s"]) < 0.1 and best["falls"] == 0
+    assert "| 3 | +1 | +1 |" in capsys.readouterr().out
