@@ -72,7 +72,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{args.agent}: open-loop trots, 2 agents x {args.seconds:g} s each (speeds after the first second)")
     print("| Hz | swing | lift | forward m/s | sideways m/s | falls |\n| --- | --- | --- | --- | --- | --- |")
     for r in rows:
-        print(f"| {r['frequency_hz']:g} | {r['swing']:+g} | {r['lift']:+g} | {r['forward_m_s']:+.3f} | {r['sideways_m_s']:+.3f} | {r['falls']} |")
+        print(f"| {r['frequency_hz']:g} | {r['swing']:+g} | {r['lift']:+g} | {r['forward_m_s']:+.3f} | "
+              f"{r['sideways_m_s']:+.3f} | {r['falls']} |")
     out = args.json or f"bench/results/gait_{args.agent}_cpu.json"
     write_text_atomic(out, json.dumps({"agent": args.agent, "seconds": args.seconds, "trots": rows}, indent=2) + "\n")
     print(f"wrote {out}")
