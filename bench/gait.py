@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> None:
     env = pipeline.make_env((args.agent, args.agent), pipeline.placeholder_graph(scenes.generate("circling", 0)), len(trots), "cpu", 0)
     apart = []
     for y in (-1.5, 1.5):
-        q = torch.as_tensor(body.neutral_joint_q, dtype=torch.float32).clone()
+        q = torch.tensor(body.neutral_joint_q, dtype=torch.float32)
         q[1] = y
         apart.append(q)
     obs = env.reset_to(0, (apart[0], apart[1]))
