@@ -133,4 +133,3 @@ def trot_actions(embodiment: Embodiment, time_s: float, frequency: float, swing:
                 joint = model.joint(int(model.body_jntadr[body_id])).name
                 action[names.index(joint)] = value
     return action
-
