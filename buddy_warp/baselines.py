@@ -110,26 +110,3 @@ def play_trajectories(env: InteractionEnv, trajectories: Sequence, start_frame: 
         alives.append(alive.clone())
         frames.append(info["frame"][0])
     return {"r_ic": torch.stack(rewards), "alive": torch.stack(alives), "frame": torch.stack(frames)}
-
-
-def trot_actions(embodiment: Embodiment, time_s: float, frequency: float, swing: float, lift: float) -> np.ndarray:
-    """An open-loop trot of a body that declares a gait (``Embodiment.gait``), as one action [action_dim]
-    at ``time_s``: the groups of feet in turn (group k at phase 2 pi k / G), each foot's leg swinging
-    its hip pitch (the joint of the knee's parent link) by ``swing`` sin(phase) and bending its knee
-    (the joint of the foot's link) by ``lift`` max(0, cos(phase)), in action units; every other joint
-    holds its neutral target. It shows what a body's action space allows without learning: a gait
-    reached by no policy yet is one of exploration, not of the body's reach."""
-    if not embodiment.gait:
-        raise BuddyError(f"{embodiment.name}: declares no gait to trot")
-    model = embodiment._compiled
-    names = [j.name for j in embodiment.actuated_joints]
-    action = np.zeros(embodiment.action_dim)
-    for k, group in enumerate(embodiment.gait):
-        phase = 2.0 * np.pi * (frequency * time_s + k / len(embodiment.gait))
-        for foot in group:
-            knee_body = model.body(embodiment.vertex(foot).body)
-            for body_id, value in ((knee_body.id, lift * max(0.0, np.cos(phase))),
-                                   (int(knee_body.parentid[0]), swing * np.sin(phase))):  # fmt: skip
-                joint = model.joint(int(model.body_jntadr[body_id])).name
-                action[names.index(joint)] = value
-    return action

@@ -31,12 +31,18 @@ baseline through it).
 Observation of agent a (all in its heading frame: the yaw of its root, z up):
   root height (1), root rotation as its body x and z axes (6), root linear and angular velocity (6),
   joint positions relative to neutral (action_dim; 0 for velocity-driven wheels), joint velocities
-  (action_dim), partner root position (3), partner heading (cos, sin) (2), partner root velocity (3),
+  (action_dim), for a body with a gait generator its stride's phase (cos, sin) (2), partner root
+  position (3), partner heading (cos, sin) (2), partner root velocity (3),
   the reference EIG features at ``future_frames`` ahead (len(future_frames) * k * 6: the relative
   vector / L_ref and the midpoint / L_ref relative to own root xy / L_sim, i.e. in the normalised
   units the reward compares in), the agents' own current EIG features (relative vector and midpoint
   relative to own root xy, / L_sim; k * 6), and the fraction of the episode left (1).
 The critic observes both agents' observations concatenated.
+
+Actions of agent a: one per actuated joint in [-1, 1] (the target's offset from neutral over the
+joint's action scale, or a wheel's speed); a body that declares a gait has, with
+``EnvConfig.gait_generator`` (``--gait-generator``), its gait generator's amplitudes after them
+(``buddy_warp.gait``), whose trot is added to the joint actions.
 
 Reward normalisers: L_sim of a world is the mean of its two embodiments' morphology lengths; L_ref the
 mean of the two demonstrators' (``retarget.human_morphology_length``: the rest pelvis height scaled
@@ -58,6 +64,7 @@ from buddy_warp.capture import StepGraph, torch_stream
 from buddy_warp.eig import EmbeddedGraph
 from buddy_warp.embodiments import ROOT_COORDS, Embodiment, correspond, get_embodiment
 from buddy_warp.errors import BuddyError
+from buddy_warp.gait import PHASE_DIM, GaitGenerator
 from buddy_warp.mujoco_c import PHYSICS
 from buddy_warp.quat import person_heading, quat_rotate, yaw_of, yaw_rotate
 from buddy_warp.retarget import body_scale, human_morphology_length
@@ -144,6 +151,9 @@ class EnvConfig:
     solver_options: SolverMuJoCo keyword arguments over ``pair_solver_options`` (JSON values; None
     is no options).
     physics: "auto", "mujoco_c" or "mujoco_warp" (module docstring).
+    gait_generator: a body that declares a gait acts through its gait generator (``buddy_warp.gait``;
+    off by default: in 30 CPU minutes of the go2ar's commands pretraining it did not follow its
+    commands better than its joints alone, docs/results.md).
     """
 
     episode_seconds: float = 20.0
@@ -156,6 +166,7 @@ class EnvConfig:
     reset_noise: ResetNoise = ResetNoise()
     solver_options: dict = field(default_factory=dict)
     physics: str = "auto"
+    gait_generator: bool = False
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the values once, here
@@ -191,6 +202,8 @@ class EnvConfig:
         except (TypeError, ValueError):
             raise BuddyError(f"EnvConfig.solver_options: values must be JSON values, got {self.solver_options!r}") from None
         set_(self, "solver_options", options)  # a copy: the caller's dict may change
+        if not isinstance(self.gait_generator, bool):
+            raise BuddyError(f"EnvConfig.gait_generator: expected true or false, got {self.gait_generator!r}")
         if self.physics not in PHYSICS:
             raise BuddyError(f"EnvConfig.physics: {self.physics!r}, expected one of {', '.join(PHYSICS)}")
 
@@ -299,8 +312,15 @@ class InteractionEnv:
         self.frame = torch.zeros(W, dtype=torch.int32, device=dev)  # advanced in place: the reward kernel holds it
         self._policy_steps = 0
 
+        #: each agent's gait generator (``buddy_warp.gait``), or None
+        self.gaits = tuple(
+            GaitGenerator(slot.embodiment, self.policy_dt, W, dev) if config.gait_generator and slot.embodiment.gait else None
+            for slot in self.slots
+        )
+        #: each agent's joint actions; its actions are these, then its gait generator's amplitudes
+        self.joint_dims = (self.slots[0].action_dim, self.slots[1].action_dim)
+        self.action_dims = tuple(n + (0 if g is None else g.dims) for n, g in zip(self.joint_dims, self.gaits))
         self.obs_dims = (self._agent_obs_dim(0), self._agent_obs_dim(1))
-        self.action_dims = (self.slots[0].action_dim, self.slots[1].action_dim)
         self.critic_obs_dim = self.obs_dims[0] + self.obs_dims[1]
 
         # the step's inputs, updated in place before each (possibly captured) step: actions, PD
@@ -418,9 +438,23 @@ class InteractionEnv:
         k = self.eig.num_edges
         self._sim_features = torch.zeros(W, k, 6, device=self.device)
 
+    def proprioceptive_dim(self, a: int) -> int:
+        """Width of the own-body prefix of agent a's observation: the root state, the joint positions
+        and velocities and, with a gait generator, the stride's phase."""
+        return ROOT_STATE_DIM + 2 * self.joint_dims[a] + (0 if self.gaits[a] is None else PHASE_DIM)
+
     def _agent_obs_dim(self, a: int) -> int:
         k = self.eig.num_edges
-        return 1 + 6 + 6 + 2 * self.slots[a].action_dim + 8 + len(self.future_frames) * k * 6 + k * 6 + 1
+        return self.proprioceptive_dim(a) + 8 + len(self.future_frames) * k * 6 + k * 6 + 1
+
+    def exploration_std(self, a: int) -> np.ndarray | None:
+        """[action_dims[a]] initial action std of agent a as its body declares it (its gait
+        generator's columns at the body's default), or None (the policy's default)."""
+        body, gait = self.embodiments[a], self.gaits[a]
+        stds = body.exploration_std_array
+        if stds is None or gait is None:
+            return stds
+        return np.concatenate((stds, np.full(gait.dims, body.exploration_std["default"])))
 
     # ------------------------------------------------------------------ views of the current state
 
@@ -445,7 +479,7 @@ class InteractionEnv:
         return self.joint_q[:, slot.coord_offset : slot.coord_offset + slot.coord_count]
 
     def position_driven(self, a: int) -> torch.Tensor:
-        """[action_dims[a]] float: 1 where agent a's dof tracks a position target, 0 for a wheel."""
+        """[joint_dims[a]] float: 1 where agent a's dof tracks a position target, 0 for a wheel."""
         return self._per_agent[a]["position"]
 
     def neutral_joint_q(self, a: int) -> torch.Tensor:
@@ -567,7 +601,10 @@ class InteractionEnv:
         """Map actions in [-1, 1] (agent a: [W, action_dims[a]]) to PD targets."""
         for a, slot in enumerate(self.slots):
             p = self._per_agent[a]
-            act = actions[a].to(self.device, torch.float32).clamp(-1.0, 1.0) * p["scale"]
+            act = actions[a].to(self.device, torch.float32)
+            if self.gaits[a] is not None:
+                act = self.gaits[a].joint_actions(act, self.steps)
+            act = act.clamp(-1.0, 1.0) * p["scale"]
             self.target_q[:, slot.joint_coords] = p["offset"] + act * p["position"]
             self.target_qd[:, slot.joint_dofs] = act * p["velocity"]
 
@@ -781,6 +818,7 @@ class InteractionEnv:
                         *(root_state[name] for name, _ in ROOT_STATE_PARTS),
                         joint_pos,
                         joint_vel,
+                        *(() if self.gaits[a] is None else (self.gaits[a].phase(self.steps),)),
                         partner_pos,
                         torch.stack((torch.cos(rel_yaw), torch.sin(rel_yaw)), dim=1),
                         partner_vel,

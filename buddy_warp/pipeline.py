@@ -128,7 +128,7 @@ def make_env(
 def make_policy(env: Any, agents: tuple[str, str], config: PolicyConfig | None = None) -> HierarchicalActorCritic:
     """The hierarchy for ``env``: each low level reads its own body's proprioceptive prefix and
     starts from the exploration std its body declares."""
-    stds = {e.name: e.exploration_std_array for e in env.embodiments if e.exploration_std is not None}
+    stds = {e.name: env.exploration_std(a) for a, e in enumerate(env.embodiments) if e.exploration_std is not None}
     return HierarchicalActorCritic(
         agents, env.obs_dims, env.action_dims, env.critic_obs_dim, config or PolicyConfig(), proprioceptive_dims(env), stds
     )

@@ -21,6 +21,7 @@ import torch
 from buddy_warp import pipeline
 from buddy_warp.atomic import atomic_path, write_text_atomic
 from buddy_warp.clip import InteractionClip
+from buddy_warp.env import EnvConfig
 from buddy_warp.errors import BuddyError
 from buddy_warp.retarget import ik_retarget, retarget_targets
 from buddy_warp.rl.commands import CommandNoise, CommandTrackingTask, evaluate_commands
@@ -64,14 +65,18 @@ def save_low_level(path: Path, policy: PrivilegedImitationPolicy, agent: str, it
         torch.save(state, tmp)
 
 
-def make_task(agent: str, task_name: str, clips: list[InteractionClip], worlds: int, device: str, seed: int):
+def make_task(
+    agent: str, task_name: str, clips: list[InteractionClip], worlds: int, device: str, seed: int, gait_generator: bool = False
+):
     """The pretraining task ``task_name`` of ``agent`` on the motion library of ``clips`` (one per
-    scene), in ``worlds`` worlds of two copies of the body, and its fresh ``PrivilegedImitationPolicy``."""
+    scene), in ``worlds`` worlds of two copies of the body (acting through its gait generator with
+    ``gait_generator``, ``EnvConfig.gait_generator``), and its fresh ``PrivilegedImitationPolicy``."""
     if task_name not in TASKS:
         raise BuddyError(f"pretraining task {task_name!r}: known tasks are {', '.join(TASKS)}")
     clip = library_clip(clips)
     # the env needs a graph for its own bookkeeping; pretraining rewards its task, not the graph
-    env = pipeline.make_env((agent, agent), pipeline.placeholder_graph(clip), worlds, device, seed)
+    config = EnvConfig(gait_generator=gait_generator)
+    env = pipeline.make_env((agent, agent), pipeline.placeholder_graph(clip), worlds, device, seed, config)
     if task_name == "commands":
         print(f"commands from {clip.num_frames} library frames retargeted to {agent}", file=sys.stderr)
         spread = env.embodiments[0].command_spread
@@ -85,7 +90,7 @@ def make_task(agent: str, task_name: str, clips: list[InteractionClip], worlds: 
         task = MotionImitationTask(env, reference, hands, reference_hands)
     policy = PrivilegedImitationPolicy(
         agent, 2, task.proprio_dim, task.reference_dim, env.action_dims[0], task.critic_obs_dim,
-        init_std=env.embodiments[0].exploration_std_array,
+        init_std=env.exploration_std(0),
     )
     return task, policy
 
@@ -108,7 +113,8 @@ def evaluate_pretraining(
     if (trained.get("agent"), trained.get("task")) != (agent, task_name):
         raise BuddyError(f"{checkpoint}: pretraining of {trained.get('agent')} on the {trained.get('task')} "
                          f"task, not of --agent {agent} on --task {task_name}")
-    task, policy = make_task(agent, task_name, clips, worlds, device, seed)
+    generator = bool(trained.get("gait_generator", False))
+    task, policy = make_task(agent, task_name, clips, worlds, device, seed, generator)
     policy.load_state_dict(state["policy"])
     policy.to(device)
     steps = max(1, round(seconds / task.env.policy_dt))
@@ -117,7 +123,7 @@ def evaluate_pretraining(
     if task_name == "commands":
         result.update(evaluate_commands(task, policy, steps))
         # the same fresh worlds and command offsets for the zero action
-        task, _ = make_task(agent, task_name, clips, worlds, device, seed)
+        task, _ = make_task(agent, task_name, clips, worlds, device, seed, generator)
         result["zero_action"] = evaluate_commands(task, None, steps)
     else:
         result.update(evaluate_imitation(task, policy, steps))

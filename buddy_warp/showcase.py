@@ -498,7 +498,8 @@ def _table_row(row: dict[str, Any]) -> str:
     falls = row["falls"]
     link = f"[video]({row['link']})" if row["link"] else "-"
     cells = [
-        row["entry"], "done" if row["state"] == DONE else row["progress"], row["card"], f"{row['training_minutes']:.1f}",
+        row["entry"], ("done" if row["state"] == DONE else row["progress"]) + (" (kept)" if row.get("kept") else ""),
+        row["card"], f"{row['training_minutes']:.1f}",
         _num(r["policy"]), _num(r["ik_retarget"]), _num(r["zero_action"]),
         _num(row["policy_over_zero"], ".2f"), _num(row["policy_over_ik"], ".2f"),
         _num(policy.get("contact_recall"), ".2f"), _num(ik.get("contact_recall"), ".2f"),
@@ -531,7 +532,8 @@ def report_markdown(summary: dict[str, Any]) -> str:
         "the angle swept around each other beside the demonstration's; the timing lag (s, positive: late);",
         "the height where the hands meet (m), beside the demonstrators'. Falls: evaluation episodes that",
         "ended in a fall. The targets are the showcase's (`buddy_warp.showcase.entry_targets`), checked from these numbers. A `-` is a",
-        "figure without a value (no contact to measure) or one the run's evaluation predates.",
+        "figure without a value (no contact to measure) or one the run's evaluation predates. (kept): the",
+        "row of the last report, its run folder not on the machine that wrote this one.",
         "",
         "| " + " | ".join(head) + " |",
         "|" + " --- |" * len(head),
@@ -586,11 +588,43 @@ def _json_safe(value: Any) -> Any:
     return value
 
 
+def previous_summary(docs: Path) -> dict[str, Any]:
+    """The last report's record (``docs/showcase.json``), ``{}`` where there is none; an unreadable
+    one is a BuddyError naming it (it holds the rows of runs that may no longer exist)."""
+    path = docs / REPORT_JSON
+    if not path.is_file():
+        return {}
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise BuddyError(f"{path}: not readable JSON ({exc}); remove it to rebuild the report from the runs alone") from None
+    if not isinstance(summary, dict) or not isinstance(summary.get("entries", []), list):
+        raise BuddyError(f"{path}: not a showcase report; remove it to rebuild the report from the runs alone")
+    return summary
+
+
+def _rows(entries: Sequence[Entry], root: Path, docs: Path, previous: list, suffix: str = "", every: bool = True) -> list[dict]:
+    """Each entry's row from its run folder under ``root``; where that folder does not exist (runs
+    stay on the machine that trained them), the last report's evaluated row, marked ``kept``. With
+    ``every`` False, an entry with neither has no row."""
+    kept = {row.get("entry"): row for row in previous if isinstance(row, dict) and "r_ic" in row}
+    rows = []
+    for e in entries:
+        folder = root / e.name
+        if not folder.is_dir() and e.label in kept:
+            rows.append({**kept[e.label], "kept": True})
+        elif every or folder.is_dir():
+            rows.append(entry_summary(e, folder, docs, suffix))
+    return rows
+
+
 def showcase_summary(entries: Sequence[Entry], out: Path, docs: Path) -> dict[str, Any]:
-    """The whole showcase as read from the run folders under ``out`` (``showcase.json``); writes
-    the sparring plot into ``docs`` where the sparring run has a graph."""
-    rows = [entry_summary(e, out / e.name, docs) for e in entries]
-    gpu = [entry_summary(e, out / GPU_DIR / e.name, docs, "-gpu") for e in entries if (out / GPU_DIR / e.name).is_dir()]
+    """The whole showcase as read from the run folders under ``out`` (``showcase.json``), with the
+    last report's rows of entries whose run folder is not on this machine; writes the sparring plot
+    into ``docs`` where the sparring run has a graph."""
+    previous = previous_summary(docs)
+    rows = _rows(entries, out, docs, previous.get("entries", []))
+    gpu = _rows(entries, out / GPU_DIR, docs, previous.get("gpu", []), "-gpu", every=False)
     by_entry = {row["entry"]: row for row in rows}
     pairs, heights = [], {}
     for pair in HANDSHAKE_ORDER:
@@ -600,12 +634,16 @@ def showcase_summary(entries: Sequence[Entry], out: Path, docs: Path) -> dict[st
         heights[pair] = figures["policy"]
         pairs.append({"agents": "+".join(pair), **figures})
     sparring = Entry("sparring", ("go2ar", "go2ar"))
+    arms = None
+    if sparring in entries:
+        folder = out / sparring.name
+        arms = sparring_arms(folder, docs / SPARRING_PNG) if folder.is_dir() else previous.get("sparring")
     return {
         "out": str(out),
         "entries": rows,
         "gpu": gpu,
         "handshake": {"pairs": pairs, "ordered": handshake_order(heights)},
-        "sparring": sparring_arms(out / sparring.name, docs / SPARRING_PNG) if sparring in entries else None,
+        "sparring": arms,
     }
 
 

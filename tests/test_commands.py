@@ -90,6 +90,16 @@ def task() -> CommandTrackingTask:
     return CommandTrackingTask(env, clips, seed=0)
 
 
+@pytest.fixture(scope="module")
+def generator_task() -> CommandTrackingTask:
+    """The go2ar's task through its gait generator: no air-time term."""
+    clips = library()
+    joined = InteractionClip(np.concatenate([c.positions for c in clips]), FPS, "library")
+    config = EnvConfig(gait_generator=True)
+    env = pipeline.make_env(("go2ar", "go2ar"), pipeline.placeholder_graph(joined), 3, "cpu", 0, config, physics_threads=1)
+    return CommandTrackingTask(env, clips, seed=0)
+
+
 def numpy_yaw(q: np.ndarray) -> np.ndarray:
     """Heading of quaternions [..., 4] (x, y, z, w) about the vertical, float64."""
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
@@ -178,7 +188,9 @@ def reference_reward(task: CommandTrackingTask, obs: dict, frame: np.ndarray, ac
         total += w.w_velocity * velocity + w.w_yaw * turning + w.w_hand * hand_term + w.w_upright * upright - w.w_action_rate * rate
         touching = numpy_foot_heights(body_q, env.slots[a], body) < threshold
         moving = np.linalg.norm(cmd[:, :2], axis=1) > w.air_command_speed
-        total += w.w_air * numpy_touchdowns(air[a], touching, env.policy_dt, w.air_target) * moving
+        paid = numpy_touchdowns(air[a], touching, env.policy_dt, w.air_target)
+        if env.gaits[a] is None:  # a body trotting through its gait generator has no air-time term
+            total += w.w_air * paid * moving
         feet = [e.vertex for e in body.end_effectors if e.role == "foot"]
         total += w.w_gait * numpy_gait(touching, feet, body.gait) * moving
     return 0.5 * total
@@ -196,7 +208,10 @@ def test_the_observation_is_proprioception_then_the_command_with_its_episode_off
     assert task.command_dim == 6 and task.critic_obs_dim == 2 * obs["agent"][0].shape[1]
 
 
-def test_the_reward_matches_a_float64_reference_of_the_env_state_and_offsets_redraw_only_where_done(task):
+@pytest.mark.parametrize("name", ["task", "generator_task"])
+def test_the_reward_matches_a_float64_reference_of_the_env_state_and_offsets_redraw_only_where_done(name, request):
+    task = request.getfixturevalue(name)
+    assert (task.env.gaits[0] is None) == (name == "task")
     task.reset()
     g = torch.Generator().manual_seed(3)
     previous = [np.zeros((3, d)) for d in task.action_dims]
@@ -421,36 +436,3 @@ def test_a_commands_evaluation_where_every_step_ends_an_episode_has_no_motion_fi
         per_agent["fall_height"] = 10.0
     result = evaluate_commands(task, policy, 3)
     assert result["falls"] == 6 and result["speed_m_s"] is None and result["hand_error_m"] is None
-
-
-def test_the_open_loop_trot_moves_each_diagonal_in_turn():
-    from buddy_warp.baselines import trot_actions
-    from buddy_warp.errors import BuddyError
-
-    body = get_embodiment("go2ar")
-    names = [j.name for j in body.actuated_joints]
-
-    def at(t):
-        return dict(zip(names, trot_actions(body, t, 2.0, 0.7, 0.4)))
-
-    start, quarter = at(0.0), at(0.125)  # phase 0 and pi/2 of group 0
-    for leg in ("FL", "RR"):
-        assert start[f"{leg}_calf"] == pytest.approx(0.4) and quarter[f"{leg}_thigh"] == pytest.approx(0.7)
-    for leg in ("FR", "RL"):
-        assert start[f"{leg}_calf"] == 0.0 and quarter[f"{leg}_thigh"] == pytest.approx(-0.7)
-    moving = {f"{leg}_{j}" for leg in ("FL", "FR", "RL", "RR") for j in ("thigh", "calf")}
-    assert all(v == 0.0 for n, v in start.items() if n not in moving)  # hips and arm hold their targets
-    with pytest.raises(BuddyError, match="declares no gait"):
-        trot_actions(get_embodiment("stretch"), 0.0, 2.0, 1.0, 1.0)
-
-
-def test_the_go2ar_walks_by_an_open_loop_trot_within_its_action_space(tmp_path, capsys):
-    import json
-
-    from bench.gait import main
-
-    main(["--frequencies", "3", "--seconds", "4", "--json", str(tmp_path / "gait.json")])
-    rows = json.loads((tmp_path / "gait.json").read_text())["trots"]
-    best = max(rows, key=lambda r: abs(r["forward_m_s"]))
-    assert abs(best["forward_m_s"]) > 0.4 and abs(best["sideways_m_s"]) < 0.1 and best["falls"] == 0
-    assert "| 3 | +1 | +1 |" in capsys.readouterr().out

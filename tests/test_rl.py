@@ -206,7 +206,8 @@ def test_the_humans_explore_with_their_arms_four_times_wider_than_with_legs_and_
 
     bodies = (get_embodiment("humanoid"), get_embodiment("stretch"))
     dims = tuple(b.action_dim for b in bodies)
-    env = SimpleNamespace(embodiments=bodies, obs_dims=(300, 100), action_dims=dims, critic_obs_dim=400)
+    env = SimpleNamespace(embodiments=bodies, obs_dims=(300, 100), action_dims=dims, critic_obs_dim=400,
+                          exploration_std=lambda a: bodies[a].exploration_std_array, proprioceptive_dim=lambda a: 13 + 2 * dims[a])
     policy = pipeline.make_policy(env, ("humanoid", "stretch"), SMALL_POLICY)
     np.testing.assert_allclose(policy.low_level["humanoid"].log_std.exp().detach().numpy(), bodies[0].exploration_std_array, rtol=1e-6)
     np.testing.assert_allclose(policy.low_level["stretch"].log_std.exp().detach().numpy(), np.exp(SMALL_POLICY.init_log_std), rtol=1e-6)

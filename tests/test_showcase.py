@@ -274,6 +274,37 @@ def test_a_gpu_run_is_an_extra_row_naming_its_card_beside_the_cpu_row(tmp_path):
     assert [r["entry"] for r in summary["entries"]] == [e.label for e in ENTRIES]  # the CPU matrix unchanged
 
 
+def test_the_rows_of_runs_not_on_this_machine_are_kept_from_the_last_report(tmp_path):
+    import shutil
+
+    out, docs = tmp_path / "out", tmp_path / "docs"
+    go2ar = Entry("handshake", ("go2ar", "go2ar"))
+    fake_run(out / CIRCLING.name, CIRCLING, 80, 1200.0, evaluation=evaluation(80))
+    fake_run(out / go2ar.name, go2ar, 80, 1200.0, evaluation=evaluation(80, r_ic=(0.12, 0.1, 0.05)))
+    fake_run(out / "gpu" / go2ar.name, go2ar, 600, 180.0, minutes=3.0, evaluation=evaluation(600, training_s=180.0))
+    write_report(ENTRIES, out, docs)
+    # a fresh machine: the go2ar runs are gone, the circling run is trained again
+    shutil.rmtree(out / go2ar.name)
+    shutil.rmtree(out / "gpu")
+    fake_run(out / CIRCLING.name, CIRCLING, 90, 1200.0, evaluation=evaluation(90, r_ic=(0.4, 0.1, 0.1)))
+    md = write_report(ENTRIES, out, docs).read_text()
+    summary = json.loads((docs / "showcase.json").read_text())
+    rows = {row["entry"]: row for row in summary["entries"]}
+    assert rows[go2ar.label]["kept"] is True and rows[go2ar.label]["policy_over_zero"] == pytest.approx(2.4)
+    assert "kept" not in rows[CIRCLING.label] and rows[CIRCLING.label]["policy_over_zero"] == pytest.approx(4.0)
+    assert rows["sparring:go2ar,go2ar"]["state"] == NOT_STARTED  # never evaluated: nothing to keep
+    assert [row["entry"] for row in summary["gpu"]] == [go2ar.label] and summary["gpu"][0]["kept"] is True
+    assert f"| {go2ar.label} | done (kept) | cpu | 20.0 | 0.120 |" in md
+    assert f"| {CIRCLING.label} | done | cpu | 20.0 | 0.400 |" in md
+    # kept again by the next report, until the entry is run again
+    write_report(ENTRIES, out, docs)
+    again = {row["entry"]: row for row in json.loads((docs / "showcase.json").read_text())["entries"]}
+    assert again[go2ar.label]["kept"] is True
+    (docs / "showcase.json").write_text("{ not json")
+    with pytest.raises(BuddyError, match="showcase.json: not readable JSON"):
+        write_report(ENTRIES, out, docs)
+
+
 def test_a_partial_run_shows_its_numbers_only_when_evaluated_at_its_checkpoint(tmp_path):
     out, docs = tmp_path / "out", tmp_path / "docs"
     run = fake_run(out / CIRCLING.name, CIRCLING, 40, 600.0, evaluation=evaluation(30, training_s=500.0))

@@ -55,6 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-eval", action="store_true", help="skip the evaluation after training")
     p.add_argument("--evaluate", action="store_true",
                    help="only evaluate the run in --out (its last checkpoint), on --device, and write evaluation.json")
+    p.add_argument("--gait-generator", action="store_true",
+                   help="a body with a gait acts through its gait generator (buddy_warp.gait); a resumed run keeps its own choice")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--verbose", action="store_true", help="show Warp's start-up and module-load messages")
     return p
@@ -82,12 +84,16 @@ def main(argv: list[str] | None = None) -> None:
         evaluate_run(args, scene_names, out)
         return
 
-    task, policy = pretraining.make_task(args.agent, args.task, library(scene_names), args.worlds, args.device, args.seed)
+    if args.resume and checkpoint.is_file():
+        args.gait_generator = bool(torch.load(checkpoint, map_location="cpu", weights_only=False).get("run", {}).get("gait_generator"))
+    task, policy = pretraining.make_task(args.agent, args.task, library(scene_names), args.worlds, args.device, args.seed,
+                                         args.gait_generator)  # fmt: skip
     minutes = args.minutes if args.minutes is not None or args.iterations is not None else DEFAULT_MINUTES
     runner = OnPolicyRunner(
         task, policy, PPOConfig(),
         RunnerConfig(iterations=args.iterations, minutes=None if args.iterations is not None else minutes, seed=args.seed,
-                     extra={"agent": args.agent, "task": args.task, "scenes": scene_names, "worlds": args.worlds}),
+                     extra={"agent": args.agent, "task": args.task, "scenes": scene_names, "worlds": args.worlds,
+                            "gait_generator": args.gait_generator}),
         out_dir=out, device=args.device,
     )
     if args.resume and checkpoint.is_file():

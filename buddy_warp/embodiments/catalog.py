@@ -41,6 +41,7 @@ def describe(embodiment: Embodiment) -> dict:
         "root_body": embodiment.root_body,
         "command_spread": None if embodiment.command_spread is None else list(embodiment.command_spread),
         "gait": None if embodiment.gait is None else [list(group) for group in embodiment.gait],
+        "gait_frequency_hz": None if embodiment.gait is None else embodiment.gait_frequency,
         "bodies": list(embodiment.body_names),
         "end_effectors": {e.vertex: e.role for e in embodiment.end_effectors},
         "vertices": {

@@ -163,7 +163,8 @@ class Embodiment:
 
     ``gait``: groups of foot end effectors that step together, the groups in turn (a trot: the two
     diagonals), which the commands pretraining rewards while it commands motion (``None``: no
-    gait term).
+    gait term), and its gait generator trots (``buddy_warp.gait``) at ``gait_frequency`` strides a
+    second.
 
     ``fine_tune_pretrained``: whether a transfer goes on training the body's pretrained low level
     with the high level (the paper's default) or keeps it as pretrained, the high level then steering
@@ -185,6 +186,7 @@ class Embodiment:
     exploration_std: dict[str, float] | None = field(default=None, repr=False)
     command_spread: tuple[float, float, float] | None = None
     gait: tuple[tuple[str, ...], ...] | None = None
+    gait_frequency: float = 3.0
     fine_tune_pretrained: bool = True
 
     # -- the model -------------------------------------------------------------------------------

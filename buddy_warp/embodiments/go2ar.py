@@ -53,7 +53,10 @@ def go2ar() -> Embodiment:
         # The demonstrations scaled to its size command a few cm/s: around them standing still earns
         # nearly all the velocity reward, so the low level would never learn to walk.
         command_spread=(0.4, 0.6, 0.05),
+        # A trot of its diagonals; at 3 Hz its open-loop trot within the action space walks at up
+        # to 1 m/s without a fall (bench.gait), faster than any command.
         gait=(("FL_foot", "RR_foot"), ("FR_foot", "RL_foot")),
+        gait_frequency=3.0,
         contact_capacity=48,
         constraint_capacity=160,
     )

@@ -28,7 +28,10 @@ random exploration. A foot touches the floor when its end-effector vertex is low
 neutral pose standing, plus ``contact_margin``. For a body that declares a gait (``Embodiment.gait``:
 groups of feet that step together, in turn), g = (mean_G [the feet of G all touch or none does] +
 [not every group in the same state]) / 2 rewards it: 1 for a trot of the go2ar's diagonals, 1/2 for
-standing or pronking. Falls end the episode (the env's termination),
+standing or pronking. A body that acts through a gait generator (``buddy_warp.gait``) has no
+air-time term: its strides are the generator's, whose swings last half a stride (1/6 s at 3 Hz),
+shorter than the target that pays a free gait's; the gait term stays (the trot's contacts as the
+generator intends them). Falls end the episode (the env's termination),
 which forfeits the reward still to come.
 """
 
@@ -253,7 +256,9 @@ class CommandTrackingTask:
             )
             if self.feet.count:
                 moving = (cmd[:, :2] ** 2).sum(1) > w.air_command_speed**2
-                total += w.w_air * self.feet.touchdowns(a, self.env.policy_dt, w.air_target) * moving
+                air = self.feet.touchdowns(a, self.env.policy_dt, w.air_target)  # advances the contacts too
+                if self.env.gaits[a] is None:
+                    total += w.w_air * air * moving
                 total += w.w_gait * self.feet.gait_score(a) * moving
         return 0.5 * total
 

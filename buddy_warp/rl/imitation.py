@@ -24,15 +24,16 @@ from __future__ import annotations
 import torch
 
 from buddy_warp.embodiments import ROOT_COORDS
-from buddy_warp.env import ROOT_STATE_DIM, InteractionEnv
+from buddy_warp.env import InteractionEnv
 from buddy_warp.quat import rotate_z, yaw_of
 from buddy_warp.rl.hands import HandPoints, HandTargets
 
 
 def proprioceptive_dims(env: InteractionEnv) -> tuple[int, int]:
-    """Length of the own-body prefix of each agent's observation: root height (1), root rotation
-    columns (6), root linear and angular velocity (6), joint positions and velocities (2 x actions)."""
-    return tuple(ROOT_STATE_DIM + 2 * a for a in env.action_dims)  # type: ignore[return-value]
+    """Length of the own-body prefix of each agent's observation (``InteractionEnv.proprioceptive_dim``):
+    root height (1), root rotation columns (6), root linear and angular velocity (6), joint positions
+    and velocities (2 x joints) and, for a body with a gait generator, the stride's phase (2)."""
+    return (env.proprioceptive_dim(0), env.proprioceptive_dim(1))
 
 
 class MotionImitationTask:
@@ -68,8 +69,7 @@ class MotionImitationTask:
         self.hand_points = HandPoints(env, hands)
         self.w_joint, self.w_root, self.hand_scale = w_joint, w_root, hand_scale
         self.proprio_dim = proprioceptive_dims(env)[0]
-        action_dim = env.action_dims[0]
-        self.reference_dim = len(future_frames) * (action_dim + 3 + 2)
+        self.reference_dim = len(future_frames) * (env.joint_dims[0] + 3 + 2)
         self.obs_dims = (self.proprio_dim + self.reference_dim,) * 2
         self.action_dims = env.action_dims
         self.critic_obs_dim = sum(self.obs_dims)
