@@ -16,7 +16,7 @@ import torch
 import scenes
 from buddy_warp import pipeline
 from buddy_warp.embodiments import get_embodiment
-from buddy_warp.env import ROOT_LINEAR_VELOCITY, ROOT_STATE_DIM, EnvConfig, InteractionEnv
+from buddy_warp.env import ROOT_STATE_DIM, EnvConfig, InteractionEnv
 from buddy_warp.errors import BuddyError
 from buddy_warp.gait import PHASE_DIM, GaitGenerator, trot_actions
 
@@ -110,33 +110,6 @@ def test_a_go2ar_acts_through_its_gait_columns_and_observes_the_stride_phase(go2
     torch.testing.assert_close(env.target_q[:, env.slots[0].joint_coords], p["offset"].expand(env.num_worlds, -1))
 
 
-def test_the_gait_columns_walk_the_go2ar_forward_sideways_and_turn_it_without_a_fall(go2ar_env):
-    env = go2ar_env
-    body = env.embodiments[0]
-    apart = []
-    for y in (-1.5, 1.5):
-        q = torch.tensor(body.neutral_joint_q, dtype=torch.float32)
-        q[1] = y
-        apart.append(q)
-    obs = env.reset_to(0, (apart[0], apart[1]))
-    joints = env.joint_dims[0]
-    # swing, turn, lateral, lift: no trot, forward at 0.6 and at full amplitude, sideways, a turn
-    gait = torch.tensor([[0, 0, 0, 0], [0.6, 0, 0, 0.6], [1, 0, 0, 1], [0, 0, 0.5, 1], [0, 0.5, 0, 1]])
-    action = torch.cat((torch.zeros(5, joints), gait), 1)
-    steps, warm = round(3.0 / env.policy_dt), round(1.0 / env.policy_dt)
-    velocity, falls = torch.zeros(5, 6), torch.zeros(5)
-    for t in range(steps):
-        obs, _, _, info = env.step([action, action])
-        falls += info["terminated"].float()
-        if t >= warm:
-            velocity += obs["agent"][0][:, ROOT_LINEAR_VELOCITY.start : ROOT_LINEAR_VELOCITY.start + 6]
-    forward, sideways, turn = (velocity / (steps - warm))[:, [0, 1, 5]].T
-    assert falls.sum() == 0
-    assert abs(forward[0]) < 0.02 and 0.02 < forward[1] < forward[2] and forward[2] > 0.5, forward
-    assert abs(sideways[3]) > 0.3 and abs(sideways[3]) > 3 * abs(forward[3]), (forward, sideways)
-    assert abs(turn[4]) > 0.5 and abs(turn[4]) > 3 * abs(turn[2]), turn
-
-
 def test_gait_generator_is_an_env_option_off_by_default_that_round_trips_and_rejects_a_non_boolean():
     assert EnvConfig().gait_generator is False
     for on in (True, False):
@@ -185,7 +158,7 @@ def test_the_go2ar_walks_by_an_open_loop_trot_within_its_action_space(tmp_path, 
     assert "| 3 | +1 | +1 |" in capsys.readouterr().out
 
 
-def test_the_generator_sweep_moves_the_go2ar_along_each_of_its_columns(tmp_path, capsys):
+def test_the_gait_columns_walk_the_go2ar_forward_sideways_and_turn_it_without_a_fall(tmp_path, capsys):
     from bench.gait import GENERATOR_SWEEP, main
 
     main(["--generator", "--seconds", "2.5", "--json", str(tmp_path / "gen.json")])
@@ -193,7 +166,10 @@ def test_the_generator_sweep_moves_the_go2ar_along_each_of_its_columns(tmp_path,
     assert list(rows) == list(GENERATOR_SWEEP)
     still = rows[(0.0, 0.0, 0.0, 0.0)]
     assert max(abs(still[k]) for k in ("forward_m_s", "sideways_m_s", "turn_rad_s")) < 0.02
-    assert rows[(1.0, 0.0, 0.0, 1.0)]["forward_m_s"] > 0.4
+    assert 0.2 < rows[(0.6, 0.0, 0.0, 0.6)]["forward_m_s"] < rows[(1.0, 0.0, 0.0, 1.0)]["forward_m_s"]
+    assert rows[(1.0, 0.0, 0.0, 1.0)]["forward_m_s"] > 0.5
+    moves = [(0.6, 0.0, 0.0, 0.6), (1.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.5, 1.0), (0.0, 0.0, -0.5, 1.0), (0.0, 0.5, 0.0, 1.0)]
+    assert all(rows[m]["falls"] == 0 for m in moves)
     left, right = rows[(0.0, 0.0, -0.5, 1.0)]["sideways_m_s"], rows[(0.0, 0.0, 0.5, 1.0)]["sideways_m_s"]
     assert min(abs(left), abs(right)) > 0.2 and left * right < 0  # either way by the lateral swing's sign
     turns = rows[(0.0, 0.5, 0.0, 1.0)]["turn_rad_s"], rows[(0.0, -0.5, 0.0, 1.0)]["turn_rad_s"]
@@ -212,3 +188,15 @@ def test_pretraining_through_the_gait_generator_is_evaluated_and_resumed_with_it
     main([*args, "--iterations", "2", "--resume", "--no-eval"])  # without the flag: the run's own choice
     assert torch.load(tmp_path / "low_level.pt", weights_only=False)["iteration"] == 2
     assert "resuming" in capsys.readouterr().err
+
+
+def test_a_transfer_run_records_its_gait_generator_and_its_policy_acts_through_it(tmp_path):
+    import train.transfer as transfer
+    from buddy_warp.pipeline import RunFolder
+
+    out = tmp_path / "run"
+    transfer.main(["--scene", "circling", "--agents", "go2ar,go2ar", "--gait-generator", "--worlds", "2", "--iterations", "1",
+                   "--pretrained", "none", "--out", str(out), "--no-eval", "--no-progress"])  # fmt: skip
+    assert RunFolder(out).env_config().gait_generator is True
+    policy = torch.load(out / "checkpoint.pt", weights_only=False)["policy"]
+    assert policy["low_level.go2ar.log_std"].shape == (get_embodiment("go2ar").action_dim + 4,)
