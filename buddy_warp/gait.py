@@ -21,8 +21,9 @@ commands pretraining, searching the joints' space from the neutral pose, moved i
 64 CPU minutes. With the trot's amplitudes as actions, walking where it is commanded is a matter of
 four amplitudes' signs and sizes, each nearly one motion of the root (``bench.gait --generator``):
 for the go2ar at 3 Hz, ``s`` walks it forward (+0.98 m/s at s = l = 1; back with the lift's sign
-reversed), ``w`` turns it (+-1.0 rad/s at 0.5, lift 1), ``u`` steps it sideways (+-0.6 m/s at 0.5). Four shared amplitudes rather than one per foot,
-so that exploring them moves the root along its command's axes, not into a turn by uneven legs;
+reversed), ``w`` turns it (+-1.0 rad/s at 0.5, lift 1), ``u`` steps it sideways (+-0.6 m/s at
+0.5). Four shared amplitudes rather than one per foot, so that exploring them moves the root along
+its command's axes, not into a turn by uneven legs;
 and the joint actions stay for the rest (balance, the arm, the corrections of the stride). It is
 the policies-modulating-trajectory-generators architecture of legged locomotion, with the simplest
 generator the declared gait gives.
@@ -110,8 +111,8 @@ class GaitGenerator:
 
     def stride_starts(self, steps: torch.Tensor) -> torch.Tensor:
         """[W] bool: policy step ``steps`` [W] of an episode begins a stride (its first step included)."""
-        whole = torch.floor(self.cycles(steps) + 1e-4)
-        return (steps == 0) | (whole > torch.floor(self.cycles(steps - 1) + 1e-4))
+        # step 0 is one too: the step before it lies in stride -1
+        return torch.floor(self.cycles(steps) + 1e-4) > torch.floor(self.cycles(steps - 1) + 1e-4)
 
     def joint_actions(self, actions: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
         """The body's joint actions [W, joint_dim] of its env actions ``actions`` [W, joint_dim + dims]
