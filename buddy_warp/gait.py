@@ -12,8 +12,8 @@ it), its hip abduction (the joint of the hip pitch's parent link) by ``u sin(phi
 
 The amplitudes are read at the start of each stride and held through it: a policy's exploration
 noise, drawn anew every step, then moves a whole stride and so the root (noise averaged over a
-stride's steps, 20 at 3 Hz, would barely move it), and the hip swings, at zero at a stride's start, change
-without a jump. The zero action from an episode's start is the neutral pose held, as for a body
+stride's steps, 20 at 3 Hz, would barely move it), and the hip swings, at zero at a stride's start,
+change without a jump. The zero action from an episode's start is the neutral pose held, as for a body
 without a gait; the body's observation gains the stride's phase (cos, sin).
 
 Why: the open-loop trot of ``bench.gait`` walks the go2ar at up to 1 m/s without a fall, yet its
@@ -23,10 +23,9 @@ four amplitudes' signs and sizes, each nearly one motion of the root (``bench.ga
 for the go2ar at 3 Hz, ``s`` walks it forward (+0.98 m/s at s = l = 1; back with the lift's sign
 reversed), ``w`` turns it (+-1.0 rad/s at 0.5, lift 1), ``u`` steps it sideways (+-0.6 m/s at
 0.5). Four shared amplitudes rather than one per foot, so that exploring them moves the root along
-its command's axes, not into a turn by uneven legs;
-and the joint actions stay for the rest (balance, the arm, the corrections of the stride). It is
-the policies-modulating-trajectory-generators architecture of legged locomotion, with the simplest
-generator the declared gait gives.
+its command's axes, not into a turn by uneven legs; and the joint actions stay for the rest
+(balance, the arm, the corrections of the stride). It is the policies-modulating-trajectory-generators
+architecture of legged locomotion, with the simplest generator the declared gait gives.
 """
 
 from __future__ import annotations
@@ -133,9 +132,9 @@ class GaitGenerator:
 def trot_actions(embodiment: Embodiment, time_s: float, frequency: float, swing: float, lift: float) -> np.ndarray:
     """An open-loop trot of a body that declares a gait as joint actions [action_dim] at ``time_s``:
     the generator's pattern (module docstring) at ``frequency`` with the swing ``swing``, no turn nor
-    lateral swing, and the lift ``lift``, every other joint at its neutral target. It shows what a body's joint actions
-    allow without learning: a gait reached by no policy yet is one of exploration, not of the body's
-    reach."""
+    lateral swing, and the lift ``lift``, every other joint at its neutral target. It shows what a
+    body's joint actions allow without learning: a gait reached by no policy yet is one of
+    exploration, not of the body's reach."""
     generator = GaitGenerator(embodiment, policy_dt=1.0)
     modulation = torch.tensor([[swing, 0.0, 0.0, lift]], dtype=torch.float64)
     cycles = torch.tensor([frequency * time_s], dtype=torch.float64)
