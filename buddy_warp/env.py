@@ -64,7 +64,7 @@ from buddy_warp.capture import StepGraph, torch_stream
 from buddy_warp.eig import EmbeddedGraph
 from buddy_warp.embodiments import ROOT_COORDS, Embodiment, correspond, get_embodiment
 from buddy_warp.errors import BuddyError
-from buddy_warp.gait import PHASE_DIM, GaitGenerator
+from buddy_warp.gait import GAIT_COLUMNS, PHASE_DIM, GaitGenerator
 from buddy_warp.mujoco_c import PHYSICS
 from buddy_warp.quat import person_heading, quat_rotate, yaw_of, yaw_rotate
 from buddy_warp.retarget import body_scale, human_morphology_length
@@ -449,12 +449,14 @@ class InteractionEnv:
 
     def exploration_std(self, a: int) -> np.ndarray | None:
         """[action_dims[a]] initial action std of agent a as its body declares it (its gait
-        generator's columns at the body's default), or None (the policy's default)."""
+        generator's columns by their names, ``gait.GAIT_COLUMNS``, else at the body's default), or
+        None (the policy's default)."""
         body, gait = self.embodiments[a], self.gaits[a]
         stds = body.exploration_std_array
         if stds is None or gait is None:
             return stds
-        return np.concatenate((stds, np.full(gait.dims, body.exploration_std["default"])))
+        declared = body.exploration_std
+        return np.concatenate((stds, [declared.get(column, declared["default"]) for column in GAIT_COLUMNS]))
 
     # ------------------------------------------------------------------ views of the current state
 

@@ -36,14 +36,13 @@ import numpy as np
 import torch
 
 from buddy_warp.embodiments import Embodiment
+from buddy_warp.embodiments.embodiment import GAIT_COLUMNS
 from buddy_warp.errors import BuddyError
 
 #: width of the stride phase in a body's observation (cos, sin)
 PHASE_DIM = 2
 
 
-#: the gait generator's action columns, in order
-GAIT_COLUMNS = ("swing", "turn", "lateral", "lift")
 
 
 def gait_joints(embodiment: Embodiment) -> tuple[list[int], list[int], list[int], list[float], list[float]]:

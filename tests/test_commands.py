@@ -409,7 +409,7 @@ def test_the_imitation_evaluation_counts_every_fall_and_the_time_to_the_first():
 
 
 def test_the_commands_evaluation_of_a_still_body_reads_its_commands_as_its_errors():
-    from buddy_warp.rl.commands import evaluate_commands
+    from buddy_warp.rl.commands import evaluate_commands, stride_steps
 
     heading, speed, turn = 0.3, 0.5, 0.4
     clip = moving_clip(heading, speed, turn)
@@ -424,6 +424,10 @@ def test_the_commands_evaluation_of_a_still_body_reads_its_commands_as_its_error
     assert abs(result["velocity_error_m_s"] - result["commanded_speed_m_s"]) <= result["speed_m_s"] + 1e-6
     assert result["yaw_rate_error_rad_s"] == pytest.approx(0.5 * turn, abs=0.02)
     assert (result["worlds"], result["steps"], result["falls"]) == (2, 20, 0)
+    # over whole strides the still body misses the same commands by the same amounts
+    assert result["stride_steps"] == stride_steps(env) == round(1.0 / (3.0 * env.policy_dt)) <= 20
+    assert result["stride_velocity_error_m_s"] == pytest.approx(0.5 * scale * speed, abs=0.02)
+    assert result["stride_yaw_rate_error_rad_s"] == pytest.approx(0.5 * turn, abs=0.02)
     assert result["gait_score"] is None  # the Stretch declares no gait
 
 
@@ -436,6 +440,7 @@ def test_a_commands_evaluation_where_every_step_ends_an_episode_has_no_motion_fi
         per_agent["fall_height"] = 10.0
     result = evaluate_commands(task, policy, 3)
     assert result["falls"] == 6 and result["speed_m_s"] is None and result["hand_error_m"] is None
+    assert result["stride_velocity_error_m_s"] is None and result["stride_yaw_rate_error_rad_s"] is None
 
 
 @pytest.mark.parametrize("agent", ["go2ar", "humanoid"])
@@ -469,3 +474,61 @@ def test_a_held_trot_walks_the_go2ar_from_the_pretraining_s_starts():
         assert not bool(done.any())
         forward.append(torch.stack([o[:, PLANAR_VELOCITY.start] for o in obs["agent"]]))
     assert float(torch.stack(forward[40:]).mean()) > 0.5
+
+
+class _RandomActions:
+    """A stand-in policy: seeded uniform actions in [-1, 1] (the same sequence for twin tasks)."""
+
+    def __init__(self, dims: tuple[int, ...], seed: int) -> None:
+        self.dims, self.generator = dims, torch.Generator().manual_seed(seed)
+
+    def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        return torch.rand(obs.shape[0], sum(self.dims), generator=self.generator) * 2.0 - 1.0
+
+    def split_actions(self, actions: torch.Tensor) -> list[torch.Tensor]:
+        return list(torch.split(actions, self.dims, dim=-1))
+
+
+def test_the_stride_figures_match_a_float64_loop_over_windows_that_episode_ends_cut():
+    from buddy_warp.rl.commands import PLANAR_VELOCITY, YAW_RATE, evaluate_commands, stride_steps
+
+    clips = library()
+    joined = InteractionClip(np.concatenate([c.positions for c in clips]), FPS, "library")
+
+    def twin() -> CommandTrackingTask:
+        # episodes of 0.6 s: windows of one stride (1/3 s) are cut by the time-outs
+        config = EnvConfig(gait_generator=True, episode_seconds=0.6)
+        env = pipeline.make_env(("go2ar", "go2ar"), pipeline.placeholder_graph(joined), 2, "cpu", 0, config, physics_threads=1)
+        return CommandTrackingTask(env, clips, seed=0)
+
+    task = twin()
+    steps = 90
+    result = evaluate_commands(task, _RandomActions(task.action_dims, 7), steps)
+
+    replay = twin()
+    policy = _RandomActions(replay.action_dims, 7)
+    window = stride_steps(replay.env)
+    obs = replay.reset()
+    open_windows = {(w, a): [] for w in range(2) for a in range(2)}
+    velocity_errors, yaw_errors, ends = [], [], 0
+    for _ in range(steps):
+        actions = policy.split_actions(policy.act(torch.cat(obs["agent"], dim=1)))
+        obs, _, done, info = replay.step(actions)
+        ends += int(done.sum())
+        for (w, a), rows in open_windows.items():
+            if bool(done[w]):
+                rows.clear()
+                continue
+            own = obs["agent"][a][w].double()
+            command = replay.command(a, info["frame"])[w, :3].double()
+            rows.append((torch.cat((own[PLANAR_VELOCITY], own[YAW_RATE, None])), command))
+            if len(rows) == window:
+                moved = torch.stack([m for m, _ in rows]).mean(0)
+                asked = torch.stack([c for _, c in rows]).mean(0)
+                velocity_errors.append(float((moved[:2] - asked[:2]).norm()))
+                yaw_errors.append(float((moved[2] - asked[2]).abs()))
+                rows.clear()
+    assert ends >= 4 and len(velocity_errors) >= 8  # the time-outs cut windows, and whole ones remain
+    assert result["stride_steps"] == window == 20  # the go2ar's 3 Hz stride at 60 policy steps a second
+    assert result["stride_velocity_error_m_s"] == pytest.approx(np.mean(velocity_errors), rel=1e-4)
+    assert result["stride_yaw_rate_error_rad_s"] == pytest.approx(np.mean(yaw_errors), rel=1e-4)

@@ -28,7 +28,7 @@ from buddy_warp.console import configure_output
 from buddy_warp.embodiments import EMBODIMENT_NAMES
 from buddy_warp.errors import BuddyError, report_errors
 from buddy_warp.mujoco_c import resolve_physics
-from buddy_warp.rl import OnPolicyRunner, PPOConfig, RunnerConfig
+from buddy_warp.rl import OnPolicyRunner, PPOConfig, RunnerConfig, hindsight
 from buddy_warp.rl.runner import CHECKPOINT_NAME
 
 DEFAULT_WORLDS = 32
@@ -57,6 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="only evaluate the run in --out (its last checkpoint), on --device, and write evaluation.json")
     p.add_argument("--gait-generator", action="store_true",
                    help="a body with a gait acts through its gait generator (buddy_warp.gait); a resumed run keeps its own choice")
+    p.add_argument("--warm-start", action="store_true",
+                   help="commands task: before PPO, fit the policy to held random actions relabelled with the motion "
+                        "they produced (buddy_warp.rl.hindsight)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--verbose", action="store_true", help="show Warp's start-up and module-load messages")
     return p
@@ -84,6 +87,8 @@ def main(argv: list[str] | None = None) -> None:
         evaluate_run(args, scene_names, out)
         return
 
+    if args.warm_start and args.task != "commands":
+        raise BuddyError(f"--warm-start: only for the commands task, not --task {args.task}")
     if args.resume and checkpoint.is_file():
         args.gait_generator = bool(torch.load(checkpoint, map_location="cpu", weights_only=False).get("run", {}).get("gait_generator"))
     task, policy = pretraining.make_task(args.agent, args.task, library(scene_names), args.worlds, args.device, args.seed,
@@ -93,12 +98,16 @@ def main(argv: list[str] | None = None) -> None:
         task, policy, PPOConfig(),
         RunnerConfig(iterations=args.iterations, minutes=None if args.iterations is not None else minutes, seed=args.seed,
                      extra={"agent": args.agent, "task": args.task, "scenes": scene_names, "worlds": args.worlds,
-                            "gait_generator": args.gait_generator}),
+                            "gait_generator": args.gait_generator, "warm_start": args.warm_start}),
         out_dir=out, device=args.device,
     )
     if args.resume and checkpoint.is_file():
         runner.load(checkpoint)
         print(f"resuming {out} at iteration {runner.iteration}", file=sys.stderr)
+    elif args.warm_start:
+        figures = hindsight.warm_start(task, policy, seed=args.seed, progress=not args.no_progress)
+        print(f"hindsight warm start: {figures['samples']} samples of {figures['segments']} segments, fit loss "
+              f"{figures['first_loss']:.4f} -> {figures['last_loss']:.4f}", file=sys.stderr)
 
     def write_low_level(r: OnPolicyRunner) -> None:
         pretraining.save_low_level(out / "low_level.pt", policy, args.agent, r.iteration, r.history[-1]["mean_reward"],
@@ -138,6 +147,9 @@ def command_figures(figures: dict) -> str:
             f"{figures['velocity_error_m_s']:.3f} m/s, turning-rate error {figures['yaw_rate_error_rad_s']:.2f} rad/s, "
             f"hand error {figures['hand_error_m']:.3f} m, "
             + ("" if figures["gait_score"] is None else f"gait score {figures['gait_score']:.2f}, ")
+            + ("" if figures.get("stride_velocity_error_m_s") is None else
+               f"over strides: velocity error {figures['stride_velocity_error_m_s']:.3f} m/s, turning-rate error "
+               f"{figures['stride_yaw_rate_error_rad_s']:.2f} rad/s, ")
             + f"{figures['falls']} falls")
 
 

@@ -53,6 +53,10 @@ def register_geom_priority(builder) -> None:
     )
 
 
+#: a gait generator's action columns, in order (``buddy_warp.gait``); ``exploration_std`` may name them
+GAIT_COLUMNS = ("swing", "turn", "lateral", "lift")
+
+
 @dataclass(frozen=True)
 class GraphVertex:
     """A point of the embodiment that stands for a joint of the interaction graph.
@@ -153,8 +157,9 @@ class Embodiment:
     body lying on the floor.
 
     ``exploration_std``: the policy's initial action std in the [-1, 1] action box per actuated joint
-    name (``"default"`` for the rest), for a body that topples under the policy's default exploration
-    noise (``None``: the policy's default for every joint).
+    name, or gait generator column (``GAIT_COLUMNS``), ``"default"`` for the rest, for a body that
+    topples under the policy's default exploration noise (``None``: the policy's default for every
+    joint).
 
     ``command_spread``: the standard deviations of the per-episode command offsets in the commands
     pretraining (planar velocity m/s, yaw rate rad/s, hand target m; ``rl.commands.CommandNoise``), for

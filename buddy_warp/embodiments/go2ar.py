@@ -4,7 +4,7 @@
 
 from __future__ import annotations
 
-from buddy_warp.embodiments.embodiment import Embodiment, EndEffector, GraphVertex
+from buddy_warp.embodiments.embodiment import GAIT_COLUMNS, Embodiment, EndEffector, GraphVertex
 from buddy_warp.embodiments.mjcf import ASSET_DIR
 
 LEGS = ("FL", "FR", "RL", "RR")
@@ -49,6 +49,11 @@ def go2ar() -> Embodiment:
         # initial exploration noise at a wider scale tip the body over within a few seconds in most
         # episodes, before it has learned anything; the arm keeps its reach.
         action_scale={**{f"{leg}_{j}": 0.3 for leg in LEGS for j in ("hip", "thigh", "calf")}, "default": 0.8},
+        # The legs and the gait generator's amplitudes (held a whole stride) explore at 0.15: at the
+        # policy's default 0.37, the commands pretraining falls under its own noise once it trots and
+        # learns to lift its feet less rather than to walk where it is told (docs/results.md).
+        exploration_std={"default": 0.37, **{f"{leg}_{j}": 0.15 for leg in LEGS for j in ("hip", "thigh", "calf")},
+                         **dict.fromkeys(GAIT_COLUMNS, 0.15)},
         mjcf=(ASSET_DIR / "go2ar.xml").read_text,
         # The demonstrations scaled to its size command a few cm/s: around them standing still earns
         # nearly all the velocity reward, so the low level would never learn to walk.

@@ -282,7 +282,12 @@ def evaluate_commands(task: CommandTrackingTask, policy, steps: int) -> dict[str
     characters and the steps that did not end an episode, the means of: the planar speed and the
     commanded one (m/s), the planar velocity error and the turning-rate error (their norms, m/s and
     rad/s), the hand targets' distance (m) and, for a body with a gait, its score (``gait_score``, 1
-    for the gait kept, 1/2 for standing). A figure with no step to average is None."""
+    for the gait kept, 1/2 for standing). Then the same two errors of the motion over whole strides
+    (``stride_velocity_error_m_s``, ``stride_yaw_rate_error_rad_s``): per character, the mean velocity
+    and turning rate over consecutive windows of one stride (``stride_steps``) against the mean
+    command over the same window, windows cut by an episode end dropped. A trot sways and yaws
+    within each stride, so its step-by-step errors stay large where it goes and turns as commanded;
+    a stride's mean is where a person sees it go. A figure with no step (window) to average is None."""
     env = task.env
     obs = task.reset()
     tally = FallTally(task.num_worlds, steps, env.device)
@@ -291,6 +296,11 @@ def evaluate_commands(task: CommandTrackingTask, policy, steps: int) -> dict[str
     sums = torch.zeros(len(names), dtype=torch.float64, device=env.device)
     counted = 0
     zero = [torch.zeros(task.num_worlds, d, device=env.device) for d in task.action_dims]
+    window = stride_steps(env)
+    motion = torch.zeros(2, task.num_worlds, 2, 3, device=env.device)  # per character: sums of (v_x, v_y, w_z) and of its command
+    in_window = torch.zeros(task.num_worlds, dtype=torch.long, device=env.device)
+    stride_sums = torch.zeros(2, dtype=torch.float64, device=env.device)
+    strides = 0
     for t in range(steps):
         if policy is None:
             actions = zero
@@ -313,8 +323,31 @@ def evaluate_commands(task: CommandTrackingTask, policy, steps: int) -> dict[str
                 task.feet.gait_score(a)[kept],
             )
             sums += torch.stack([c.double().sum() for c in columns])
+            full = obs["agent"][a]
+            moved = torch.cat((full[:, PLANAR_VELOCITY], full[:, YAW_RATE, None]), dim=1)
+            motion[a] += torch.stack((moved, task.command(a, info["frame"])[:, :3]), dim=1) * kept[:, None, None]
         counted += 2 * int(kept.sum())
+        in_window = torch.where(kept, in_window + 1, 0)
+        motion *= kept[None, :, None, None]
+        closed = in_window == window
+        if bool(closed.any()):
+            mean = motion[:, closed] / window  # [2, n, 2, 3]
+            error = mean[:, :, 0] - mean[:, :, 1]
+            stride_sums += torch.stack((error[..., :2].norm(dim=-1).double().sum(), error[..., 2].abs().double().sum()))
+            strides += 2 * int(closed.sum())
+            motion[:, closed] = 0.0
+            in_window = torch.where(closed, 0, in_window)
     means = (sums / counted).tolist() if counted else [None] * len(names)
     if not task.feet.gait:
         means[-1] = None
-    return {**tally.summary(env.policy_dt), "mean_tracking_reward": float(tracking.mean()) / steps, **dict(zip(names, means))}
+    stride_means = (stride_sums / strides).tolist() if strides else [None, None]
+    return {**tally.summary(env.policy_dt), "mean_tracking_reward": float(tracking.mean()) / steps, **dict(zip(names, means)),
+            "stride_steps": window, **dict(zip(("stride_velocity_error_m_s", "stride_yaw_rate_error_rad_s"), stride_means))}
+
+
+def stride_steps(env: InteractionEnv) -> int:
+    """Policy steps of one stride of the env's first body: its gait generator's, else a third of a
+    second (the go2ar's stride at 3 Hz)."""
+    gait = env.gaits[0]
+    cycles_per_step = gait.cycles_per_step if gait is not None else env.policy_dt * 3.0
+    return max(1, round(1.0 / cycles_per_step))

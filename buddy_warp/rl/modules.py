@@ -235,11 +235,15 @@ class PrivilegedImitationPolicy(GaussianActorCritic):
         self.reference_normalizer.update(torch.cat([r for _, r in parts]))
         self.critic_normalizer.update(critic_obs)
 
+    def character_mean(self, obs: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+        """One character's mean action [N, action_dim] of its own observation ``obs`` [N, obs_dim] and
+        reference ``reference`` [N, reference_dim]."""
+        own = self.low.obs_normalizer(obs)
+        latent = torch.tanh(self.encoder(torch.cat([own, self.reference_normalizer(reference)], dim=-1)))
+        return self.low(own, latent)
+
     def action_mean_and_std(self, actor_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        means, stds = [], []
-        for obs, reference in self._parts(actor_obs):
-            own = self.low.obs_normalizer(obs)
-            latent = torch.tanh(self.encoder(torch.cat([own, self.reference_normalizer(reference)], dim=-1)))
-            means.append(self.low(own, latent))
-            stds.append(self.low.log_std.exp().expand(obs.shape[0], -1))
+        parts = self._parts(actor_obs)
+        means = [self.character_mean(obs, reference) for obs, reference in parts]
+        stds = [self.low.log_std.exp().expand(obs.shape[0], -1) for obs, _ in parts]
         return torch.cat(means, dim=-1), torch.cat(stds, dim=-1)
