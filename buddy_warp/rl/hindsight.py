@@ -2,8 +2,7 @@
 it produced, and fit the policy to them before PPO.
 
 PPO from a fresh policy has to discover, from a reward, which of its actions moves the root where
-its command says; on a CPU budget the go2ar's does not (docs/results.md: after 3 M steps it follows
-its velocity commands no better than standing still, through its gait generator too). Yet the
+its command says; on a CPU budget the go2ar's does not (docs/results.md). Yet the
 mapping can be read off the simulation: let each world hold a random action for a few strides, see
 the velocity, turning rate and hand points it produced, and that action *is* a correct answer to
 the command equal to them (hindsight relabelling, the supervised half of goal-conditioned RL).
