@@ -43,8 +43,6 @@ from buddy_warp.errors import BuddyError
 PHASE_DIM = 2
 
 
-
-
 def gait_joints(embodiment: Embodiment) -> tuple[list[int], list[int], list[int], list[float], list[float]]:
     """Per foot of the body's gait, in the gait's order: the action column of its hip pitch (the
     joint of its knee's parent link), of its hip abduction (the joint of the hip pitch's parent link),
