@@ -312,7 +312,8 @@ def evaluate_commands(task: CommandTrackingTask, policy, steps: int) -> dict[str
         kept = ~done  # a world reset at this step shows its next episode's first state
         for a in range(2):
             own = obs["agent"][a][kept]
-            cmd = task.command(a, info["frame"])[kept]
+            command = task.command(a, info["frame"])
+            cmd = command[kept]
             hands = task.hand_positions(a)[kept] - cmd[:, 3:].reshape(-1, len(task.hands.bodies), 3)
             columns = (
                 own[:, PLANAR_VELOCITY].norm(dim=1),
@@ -323,12 +324,10 @@ def evaluate_commands(task: CommandTrackingTask, policy, steps: int) -> dict[str
                 task.feet.gait_score(a)[kept],
             )
             sums += torch.stack([c.double().sum() for c in columns])
-            full = obs["agent"][a]
-            moved = torch.cat((full[:, PLANAR_VELOCITY], full[:, YAW_RATE, None]), dim=1)
-            motion[a] += torch.stack((moved, task.command(a, info["frame"])[:, :3]), dim=1) * kept[:, None, None]
+            motion[a] += torch.stack((own_motion(obs["agent"][a]), command[:, :3]), dim=1)
         counted += 2 * int(kept.sum())
         in_window = torch.where(kept, in_window + 1, 0)
-        motion *= kept[None, :, None, None]
+        motion *= kept[None, :, None, None]  # an episode end cuts its world's window
         closed = in_window == window
         if bool(closed.any()):
             mean = motion[:, closed] / window  # [2, n, 2, 3]
@@ -343,6 +342,12 @@ def evaluate_commands(task: CommandTrackingTask, policy, steps: int) -> dict[str
     stride_means = (stride_sums / strides).tolist() if strides else [None, None]
     return {**tally.summary(env.policy_dt), "mean_tracking_reward": float(tracking.mean()) / steps, **dict(zip(names, means)),
             "stride_steps": window, **dict(zip(("stride_velocity_error_m_s", "stride_yaw_rate_error_rad_s"), stride_means))}
+
+
+def own_motion(obs: torch.Tensor) -> torch.Tensor:
+    """A character's planar velocity and turning rate in its heading frame, [W, 3] (v_x, v_y, w_z),
+    read off its observation ``obs`` [W, ...]: the command's first three columns' counterpart."""
+    return torch.cat((obs[:, PLANAR_VELOCITY], obs[:, YAW_RATE, None]), dim=1)
 
 
 def stride_steps(env: InteractionEnv) -> int:

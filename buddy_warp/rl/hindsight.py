@@ -13,8 +13,8 @@ A segment's action is drawn per column: a gait generator's amplitudes (``buddy_w
 ``HindsightConfig.amplitudes``, the joints of the gait's legs at 0 (the generator moves them),
 every other joint (an arm, a wheel) uniform in ``[-joint_range, joint_range]``. Its label is the
 mean, over its strides after the first ``settle`` (the amplitudes latch at a stride's start, and
-the body needs a stride or two to change its pace), of the heading-frame planar velocity, the turning rate and
-each hand point, in the command's layout (``CommandTrackingTask.command``). Segments that see an
+the body needs a stride or two to change its pace), of the heading-frame planar velocity, the
+turning rate and each hand point, in the command's layout (``CommandTrackingTask.command``). Segments that see an
 episode end are dropped. A stride is ``commands.stride_steps``'s (a third of a second for a body
 without a gait generator).
 
@@ -35,7 +35,7 @@ import torch
 
 from buddy_warp.errors import BuddyError
 from buddy_warp.gait import GAIT_COLUMNS, gait_joints
-from buddy_warp.rl.commands import PLANAR_VELOCITY, YAW_RATE, CommandTrackingTask, stride_steps
+from buddy_warp.rl.commands import CommandTrackingTask, own_motion, stride_steps
 from buddy_warp.rl.modules import PrivilegedImitationPolicy
 
 
@@ -98,8 +98,8 @@ def collect(
     if config.segments < 1 or not 0 <= config.settle < config.strides:
         raise BuddyError(f"HindsightConfig: {config.segments} segments of {config.strides} strides, {config.settle} to settle; "
                          "a segment needs at least one stride to label")  # fmt: skip
-    settle = stride_steps(task.env) * config.settle
-    steps = stride_steps(task.env) * config.strides
+    stride = stride_steps(env)
+    settle, steps = stride * config.settle, stride * config.strides
     rng = torch.Generator(device=dev).manual_seed(seed)
     obs = task.reset()
     n_hands = len(task.hands.bodies)
@@ -114,9 +114,7 @@ def collect(
             ended |= done
             if t >= settle:
                 for a in range(2):
-                    own = obs["agent"][a]
-                    label[a] += torch.cat((own[:, PLANAR_VELOCITY], own[:, YAW_RATE, None],
-                                           task.hand_positions(a).reshape(W, 3 * n_hands)), dim=1)  # fmt: skip
+                    label[a] += torch.cat((own_motion(obs["agent"][a]), task.hand_positions(a).reshape(W, 3 * n_hands)), dim=1)
         good = ~ended
         for a in range(2):
             kept_obs.append(first[a][good])
