@@ -64,6 +64,15 @@ def parse_agents(text: str | None, default: tuple[str, str]) -> tuple[str, str]:
     return names[0], names[1]
 
 
+#: parallel worlds per process by device: what fills this CPU's cores, and a GPU
+DEFAULT_WORLDS = {"cpu": 512, "cuda": 4096}
+
+
+def default_worlds(device: str) -> int:
+    """The parallel worlds per process of a run on ``device`` that names none."""
+    return DEFAULT_WORLDS["cuda" if str(device).startswith("cuda") else "cpu"]
+
+
 def check_device(device: str) -> str:
     """``device`` if it is ``cpu`` or an available CUDA device; a BuddyError otherwise."""
     if device not in ("cpu", "cuda") and not device.startswith("cuda:"):

@@ -313,6 +313,8 @@ def test_pretrain_writes_a_low_level_that_fits_the_transfer_hierarchy(tmp_path, 
     lines = pipeline.load_pretrained_low_levels(transfer, {"stretch": tmp_path / "low_level.pt"})
     assert lines == [f"stretch: loaded pretrained low level {tmp_path / 'low_level.pt'}"]
     assert saved["agent"] == "stretch" and saved["iteration"] == 1
+    run = torch.load(tmp_path / "checkpoint.pt", weights_only=False)["run"]
+    assert (saved["gait_generator"], run["warm_start"]) == (False, False)  # no gait: no generator, no warm start
     err = capsys.readouterr().err
     assert "commands from" in err and "  zero action: speed " in err
 

@@ -189,13 +189,31 @@ def test_pretraining_through_the_gait_generator_is_evaluated_and_resumed_with_it
     from train.pretrain import main
 
     args = ["--agent", "go2ar", "--scenes", "handshake", "--worlds", "2", "--out", str(tmp_path), "--no-progress"]
-    main([*args, "--iterations", "1", "--gait-generator", "--eval-worlds", "2", "--eval-seconds", "0.1"])
+    # a body with a gait pretrains through its generator after a warm start unless told otherwise
+    main([*args, "--iterations", "1", "--eval-worlds", "2", "--eval-seconds", "0.1"])
     saved = torch.load(tmp_path / "low_level.pt", weights_only=False)
-    assert saved["action_dim"] == get_embodiment("go2ar").action_dim + 4
+    assert saved["action_dim"] == get_embodiment("go2ar").action_dim + 4 and saved["gait_generator"] is True
+    run = torch.load(tmp_path / "checkpoint.pt", weights_only=False)["run"]
+    assert (run["gait_generator"], run["warm_start"]) == (True, True)
+    assert "hindsight warm start: " in capsys.readouterr().err
     assert json.loads((tmp_path / "evaluation.json").read_text())["steps"] == 6  # rebuilt with the generator
-    main([*args, "--iterations", "2", "--resume", "--no-eval"])  # without the flag: the run's own choice
-    assert torch.load(tmp_path / "low_level.pt", weights_only=False)["iteration"] == 2
-    assert "resuming" in capsys.readouterr().err
+    main([*args, "--iterations", "2", "--resume", "--no-eval", "--no-gait-generator"])  # a resumed run keeps its own
+    resumed = torch.load(tmp_path / "low_level.pt", weights_only=False)
+    assert (resumed["iteration"], resumed["gait_generator"]) == (2, True)
+    err = capsys.readouterr().err
+    assert "resuming" in err and "hindsight warm start" not in err
+
+
+def test_pretraining_a_body_with_a_gait_without_its_generator_skips_the_warm_start(tmp_path, capsys):
+    from train.pretrain import main
+
+    main(["--agent", "go2ar", "--scenes", "handshake", "--worlds", "2", "--out", str(tmp_path), "--no-progress", "--iterations", "1",
+          "--no-eval", "--no-gait-generator"])  # fmt: skip
+    saved = torch.load(tmp_path / "low_level.pt", weights_only=False)
+    run = torch.load(tmp_path / "checkpoint.pt", weights_only=False)["run"]
+    assert saved["action_dim"] == get_embodiment("go2ar").action_dim and saved["gait_generator"] is False
+    assert (run["gait_generator"], run["warm_start"], run["worlds"]) == (False, False, 2)
+    assert "hindsight warm start" not in capsys.readouterr().err
 
 
 def test_a_transfer_run_records_its_gait_generator_and_its_policy_acts_through_it(tmp_path):

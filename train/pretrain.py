@@ -8,6 +8,8 @@ targets of the retargeted demonstrations, randomised per episode; ``--task imita
 (``buddy_warp.rl.imitation``): the IK-retargeted joint trajectories. The encoder is discarded:
 ``OUT/low_level.pt`` holds the low level alone (parameters, action std, observation statistics),
 which ``train.transfer`` loads and fine-tunes. Checkpoints every iteration, ``--resume`` continues.
+The defaults are the recipe measured to work: 20 minutes at the device's worlds, and for a body with
+a gait (the go2ar) the commands task through its gait generator after a hindsight warm start.
 A pretraining ends with an evaluation (``--evaluate`` runs it alone on a finished run, e.g. one
 trained on a GPU, here): the mean action played in fresh worlds, its falls and, for the commands
 task, how far it follows its commands beside the zero action, written to ``OUT/evaluation.json``.
@@ -25,14 +27,13 @@ import scenes
 from buddy_warp import pipeline, pretraining
 from buddy_warp.clip import InteractionClip
 from buddy_warp.console import configure_output
-from buddy_warp.embodiments import EMBODIMENT_NAMES
+from buddy_warp.embodiments import EMBODIMENT_NAMES, get_embodiment
 from buddy_warp.errors import BuddyError, report_errors
 from buddy_warp.mujoco_c import resolve_physics
 from buddy_warp.rl import OnPolicyRunner, PPOConfig, RunnerConfig, hindsight
 from buddy_warp.rl.runner import CHECKPOINT_NAME
 
-DEFAULT_WORLDS = 32
-DEFAULT_MINUTES = 3.0
+DEFAULT_MINUTES = 20.0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -42,7 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="commands: follow the demonstrations' root velocity, turning rate and hand targets "
                         "(default); imitation: track the IK-retargeted joint trajectories")
     p.add_argument("--scenes", default=None, help="comma-separated scenes of the motion library (default all)")
-    p.add_argument("--worlds", type=int, default=DEFAULT_WORLDS)
+    p.add_argument("--worlds", type=int, default=None, help="parallel worlds (default "
+                   f"{pipeline.DEFAULT_WORLDS['cpu']} on the CPU, {pipeline.DEFAULT_WORLDS['cuda']} on CUDA)")
     budget = p.add_mutually_exclusive_group()
     budget.add_argument("--minutes", type=float, default=None, help=f"training time (default {DEFAULT_MINUTES:g})")
     budget.add_argument("--iterations", type=int, default=None)
@@ -55,11 +57,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-eval", action="store_true", help="skip the evaluation after training")
     p.add_argument("--evaluate", action="store_true",
                    help="only evaluate the run in --out (its last checkpoint), on --device, and write evaluation.json")
-    p.add_argument("--gait-generator", action="store_true",
-                   help="a body with a gait acts through its gait generator (buddy_warp.gait); a resumed run keeps its own choice")
-    p.add_argument("--warm-start", action="store_true",
+    p.add_argument("--gait-generator", action=argparse.BooleanOptionalAction, default=None,
+                   help="act through the body's gait generator (buddy_warp.gait; default: on for the commands task of a body "
+                        "with a gait); "
+                        "a resumed run keeps its own choice")
+    p.add_argument("--warm-start", action=argparse.BooleanOptionalAction, default=None,
                    help="commands task: before PPO, fit the policy to held random actions relabelled with the motion "
-                        "they produced (buddy_warp.rl.hindsight)")
+                        "they produced (buddy_warp.rl.hindsight; default: on where the body acts through its gait generator)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--verbose", action="store_true", help="show Warp's start-up and module-load messages")
     return p
@@ -70,9 +74,13 @@ def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     configure_output(args.verbose)
     pipeline.check_device(args.device)
+    if args.worlds is None:
+        args.worlds = pipeline.default_worlds(args.device)
     pipeline.check_budget(args.worlds, args.minutes, args.iterations)
     if args.agent not in EMBODIMENT_NAMES:
         raise BuddyError(f"--agent: unknown embodiment {args.agent!r}; known: {', '.join(EMBODIMENT_NAMES)}")
+    if args.gait_generator is None:
+        args.gait_generator = args.task == "commands" and get_embodiment(args.agent).gait is not None
     scene_names = list(scenes.SCENE_NAMES) if args.scenes is None else [s.strip() for s in args.scenes.split(",")]
     for name in scene_names:
         if name not in scenes.SCENE_NAMES:
@@ -91,6 +99,9 @@ def main(argv: list[str] | None = None) -> None:
         raise BuddyError(f"--warm-start: only for the commands task, not --task {args.task}")
     if args.resume and checkpoint.is_file():
         args.gait_generator = bool(torch.load(checkpoint, map_location="cpu", weights_only=False).get("run", {}).get("gait_generator"))
+    if args.warm_start is None:
+        # measured to pay where the body trots through its generator (docs/results.md, go2ar)
+        args.warm_start = args.task == "commands" and args.gait_generator
     task, policy = pretraining.make_task(args.agent, args.task, library(scene_names), args.worlds, args.device, args.seed,
                                          args.gait_generator)  # fmt: skip
     minutes = args.minutes if args.minutes is not None or args.iterations is not None else DEFAULT_MINUTES

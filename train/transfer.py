@@ -41,8 +41,6 @@ from buddy_warp.rl.runner import rank, world_size
 from buddy_warp.rl.shaping import ShapedInteractionReward
 from scenes.demo import DEMO_AGENTS, add_demo_arguments, demo_from_args, demo_report
 
-#: parallel worlds per process by device: what fills this CPU's cores, and a GPU
-DEFAULT_WORLDS = {"cpu": 512, "cuda": 4096}
 # Without --minutes/--iterations the whole command (env build, training, evaluation, exports) aims
 # to finish in DEFAULT_TOTAL_MINUTES; training gets what the rest leaves.
 DEFAULT_TOTAL_MINUTES = 20.0
@@ -60,7 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agents", default=None, help="two embodiments 'A,B' (default: the scene's pair; "
                    f"{','.join(DEMO_AGENTS)} for a --demo)")
     p.add_argument("--worlds", type=int, default=None, help="parallel worlds per process (default "
-                   f"{DEFAULT_WORLDS['cpu']} on the CPU, {DEFAULT_WORLDS['cuda']} on CUDA)")
+                   f"{pipeline.DEFAULT_WORLDS['cpu']} on the CPU, {pipeline.DEFAULT_WORLDS['cuda']} on CUDA)")
     budget = p.add_mutually_exclusive_group()
     budget.add_argument("--minutes", type=float, default=None, help="training minutes (default: what is left of "
                         f"{DEFAULT_TOTAL_MINUTES:g} min for the whole command after building, at least "
@@ -96,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def check_args(args: argparse.Namespace) -> None:
     if args.worlds is None:
-        args.worlds = DEFAULT_WORLDS["cuda" if args.device.startswith("cuda") else "cpu"]
+        args.worlds = pipeline.default_worlds(args.device)
     if args.shaping < 0:
         raise BuddyError(f"--shaping {args.shaping}: must not be negative")
     pipeline.check_budget(args.worlds, args.minutes, args.iterations)
