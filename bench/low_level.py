@@ -1,7 +1,7 @@
 """Does the pretrained low level pay? Transfer from it against transfer from scratch, at an equal
 budget, over seeds (``buddy_warp.comparison``).
 
-    python -m bench.low_level --agents go2ar,go2ar --scenes circling sparring --seeds 3 --iterations 50
+    python -m bench.low_level --agents go2ar,go2ar --scenes circling sparring --seeds 3 --iterations 80
 
 Each (scene, variant, seed) is one ``train.transfer`` run under ``--out`` (resumable: run the same
 command again to go on), evaluated like any run. After each run the table of mean ± spread (per
