@@ -59,8 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="only evaluate the run in --out (its last checkpoint), on --device, and write evaluation.json")
     p.add_argument("--gait-generator", action=argparse.BooleanOptionalAction, default=None,
                    help="act through the body's gait generator (buddy_warp.gait; default: on for the commands task of a body "
-                        "with a gait); "
-                        "a resumed run keeps its own choice")
+                        "with a gait); a resumed run keeps its own choice")
     p.add_argument("--warm-start", action=argparse.BooleanOptionalAction, default=None,
                    help="commands task: before PPO, fit the policy to held random actions relabelled with the motion "
                         "they produced (buddy_warp.rl.hindsight; default: on where the body acts through its gait generator)")
