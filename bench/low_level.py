@@ -34,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=None, help="evaluation episodes per controller")
     p.add_argument("--pretrained", default=None,
                    help="the pretrained low level(s), as train.transfer takes them (default: its cached ones)")
+    p.add_argument("--variants", nargs="+", choices=("pretrained", "scratch"), default=["pretrained", "scratch"],
+                   help="which variants to run (default both; one alone to add runs beside another low level's)")
     p.add_argument("--out", default="runs/low-level", help="folder of the runs")
     p.add_argument("--json", default="bench/results/low_level.json", help="where the summary goes")
     return p
@@ -54,7 +56,8 @@ def main(argv: list[str] | None = None) -> None:
     for path in pretrained.split(","):
         if not Path(path).is_file():
             raise BuddyError(f"{path}: no pretrained low level (make it with python -m train.pretrain --agent ...)")
-    variants = (comparison.Variant("pretrained", ("--pretrained", pretrained)), comparison.Variant("scratch", ("--pretrained", "none")))
+    both = (comparison.Variant("pretrained", ("--pretrained", pretrained)), comparison.Variant("scratch", ("--pretrained", "none")))
+    variants = [v for v in both if v.name in args.variants]
     seeds, out = list(range(args.seeds)), Path(args.out)
 
     def report() -> None:

@@ -33,6 +33,7 @@ from buddy_warp.errors import BuddyError
 from buddy_warp.mujoco_c import default_threads
 from buddy_warp.rl import HierarchicalActorCritic, PolicyConfig
 from buddy_warp.rl.imitation import proprioceptive_dims
+from buddy_warp.rl.rest import fit_high_level_at_rest, rest_latent
 from buddy_warp.rl.runner import CHECKPOINT_NAME, rank
 from buddy_warp.skeleton import JOINT_INDEX
 
@@ -40,6 +41,8 @@ RUN_NAME = "run.json"
 EIG_NAME = "eig.npz"
 EVALUATION_NAME = "evaluation.json"
 PRETRAINED_NAME = "low_level.pt"
+#: the low levels shipped with the package, one per body (``train.pretrain --ship``)
+SHIPPED_LOW_LEVELS = Path(__file__).parent / "assets" / "low_levels"
 #: seconds of episode beyond the clip in a whole-clip playback, so the time limit never cuts it short
 EPISODE_MARGIN_S = 1.0
 
@@ -143,14 +146,31 @@ def make_policy(env: Any, agents: tuple[str, str], config: PolicyConfig | None =
     )
 
 
-def default_pretrained_path(agent: str) -> Path:
+def own_pretrained_path(agent: str) -> Path:
     """Where ``train.pretrain`` writes a body's low level by default."""
     return Path("runs") / f"pretrain-{agent}" / PRETRAINED_NAME
 
 
+def shipped_pretrained_path(agent: str) -> Path:
+    """The body's low level shipped with the package (``train.pretrain --ship``), present or not."""
+    return SHIPPED_LOW_LEVELS / f"{agent}.pt"
+
+
+def default_pretrained_path(agent: str) -> Path:
+    """The low level a transfer takes by default: the user's own (``own_pretrained_path``) where it
+    exists, else the one shipped with the package where it was trained on this version of the body
+    (its ``body_key``), else the user's path (missing: the low level is trained from scratch)."""
+    own = own_pretrained_path(agent)
+    shipped = shipped_pretrained_path(agent)
+    if not own.is_file() and shipped.is_file():
+        if torch.load(shipped, map_location="cpu", weights_only=False).get("body_key") == get_embodiment(agent).content_key:
+            return shipped
+    return own
+
+
 def pretrained_paths(spec: str | None, agents: tuple[str, str]) -> dict[str, Path]:
-    """Morphology -> pretrained low-level file, from ``--pretrained``: None, the default path of
-    each agent's (used where it exists); ``"none"``, no file (every low level from scratch); else
+    """Morphology -> pretrained low-level file, from ``--pretrained``: None, each agent's
+    ``default_pretrained_path`` (used where it exists); ``"none"``, no file (every low level from scratch); else
     comma-separated files, each naming its morphology (a missing one is a BuddyError)."""
     if not spec:
         return {name: default_pretrained_path(name) for name in set(agents)}
@@ -201,16 +221,39 @@ def load_pretrained_low_levels(policy: HierarchicalActorCritic, paths: dict[str,
         state = torch.load(path, map_location="cpu", weights_only=False)
         if (state["obs_dim"], state["action_dim"], state["latent_dim"]) != (low.obs_dim, low.action_dim, low.latent_dim):
             raise BuddyError(f"{path}: pretrained low level does not fit {name} (observation/action/latent sizes differ)")
+        if state.get("body_key", get_embodiment(name).content_key) != get_embodiment(name).content_key:
+            raise BuddyError(f"{path}: pretrained on another version of the {name} body; pretrain it again "
+                             f"(python -m train.pretrain --agent {name}) or pass --pretrained none")
         low.load_state_dict(state["low_level"])
         loaded = True
+        shipped = path.resolve() == shipped_pretrained_path(name).resolve()
+        what = f"the shipped low level {path}" if shipped else f"pretrained low level {path}"
         if get_embodiment(name).fine_tune_pretrained:
-            lines.append(f"{name}: loaded pretrained low level {path}")
+            lines.append(f"{name}: loaded {what}")
         else:
             keep_low_levels_fixed(policy, [name])
-            lines.append(f"{name}: loaded pretrained low level {path}, kept as pretrained (the body's default)")
+            lines.append(f"{name}: loaded {what}, kept as pretrained (the body's default)")
     if loaded:
         policy.start_latents_at_the_centre()
     return lines
+
+
+def start_at_rest(env: Any, policy: HierarchicalActorCritic, paths: dict[str, Path], seed: int) -> list[str]:
+    """Where a loaded low level keeps its rest latent (``rl.rest``), fit the high level's latents to
+    it before PPO (every other character's to latent 0); returns the lines that say so (none where
+    no file keeps one)."""
+    rests = {}
+    for name, path in sorted(paths.items()):
+        if name in policy.low_level and path.is_file():
+            state = torch.load(path, map_location="cpu", weights_only=False)
+            if "rest" in state:
+                low = policy.low_level[name]
+                rests[name] = rest_latent(state["rest"], low.obs_dim, low.latent_dim, next(policy.parameters()).device)
+    if not rests:
+        return []
+    figures = fit_high_level_at_rest(env, policy, rests, seed=seed)
+    return [f"high level fitted to the rest latents of {', '.join(rests)} on {figures['samples']} states "
+            f"(latent error {figures['first_error']:.4f} -> {figures['last_error']:.4f})"]
 
 
 def keep_low_levels_fixed(policy: HierarchicalActorCritic, names: list[str]) -> None:

@@ -28,7 +28,8 @@ from buddy_warp.retarget import body_scale, ik_retarget, retarget_targets
 from buddy_warp.rl.commands import CommandNoise, CommandTrackingTask, evaluate_commands
 from buddy_warp.rl.hands import hand_targets, reference_hand_points
 from buddy_warp.rl.imitation import MotionImitationTask, evaluate_imitation
-from buddy_warp.rl.modules import PrivilegedImitationPolicy
+from buddy_warp.rl.modules import PolicyConfig, PrivilegedImitationPolicy
+from buddy_warp.rl.rest import rest_state
 from buddy_warp.rl.runner import CHECKPOINT_NAME
 
 TASKS = ("commands", "imitation")
@@ -66,14 +67,17 @@ def library_clip(clips: list[InteractionClip], agent: str | None = None) -> Inte
 
 
 def save_low_level(
-    path: Path, policy: PrivilegedImitationPolicy, agent: str, iteration: int, tracking: float, gait_generator: bool = False
-) -> None:
+    path: Path, policy: PrivilegedImitationPolicy, agent: str, iteration: int, tracking: float, gait_generator: bool = False,
+    rest_command: torch.Tensor | None = None,
+) -> None:  # fmt: skip
     """Write the policy's low level alone (parameters, action std, observation statistics) to ``path``,
     atomically, with whether it acts through its body's gait generator (``gait_generator``: its
-    action space, which a transfer takes from it)."""
+    action space, which a transfer takes from it), the body's ``content_key`` and, given the task's
+    ``rest_command``, the encoder held at it (``rl.rest``: where a transfer's high level starts)."""
     low = policy.low
     state = {
         "agent": agent,
+        "body_key": get_embodiment(agent).content_key,
         "gait_generator": bool(gait_generator),
         "obs_dim": low.obs_dim,
         "action_dim": low.action_dim,
@@ -82,8 +86,49 @@ def save_low_level(
         "iteration": iteration,
         "tracking_reward": tracking,
     }
+    if rest_command is not None:
+        state["rest"] = rest_state(policy, rest_command, PolicyConfig().high_level_hidden)
     with atomic_path(path) as tmp:
         torch.save(state, tmp)
+
+
+def low_level_from_checkpoint(out: Path, clips: list[InteractionClip]) -> Path:
+    """Write ``out/low_level.pt`` anew from the run's last checkpoint (``save_low_level``, the rest
+    command of a commands run included; ``clips``: its motion library) and return its path."""
+    checkpoint = out / CHECKPOINT_NAME
+    if not checkpoint.is_file():
+        raise BuddyError(f"{out}: no pretraining run ({CHECKPOINT_NAME} missing)")
+    state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    run = state.get("run", {})
+    agent, task_name, generator = run.get("agent"), run.get("task"), bool(run.get("gait_generator", False))
+    if task_name != "commands":
+        raise BuddyError(f"{checkpoint}: only a commands run's low level is rebuilt from its checkpoint, not {task_name!r}")
+    task, policy = make_task(agent, task_name, clips, 1, "cpu", 0, generator)
+    policy.load_state_dict(state["policy"])
+    last = state.get("history", [{}])[-1] if state.get("history") else {}
+    save_low_level(out / "low_level.pt", policy, agent, int(state["iteration"]), float(last.get("mean_reward", float("nan"))),
+                   generator, task.rest_command())  # fmt: skip
+    return out / "low_level.pt"
+
+
+def ship_low_level(source: Path, agent: str) -> Path:
+    """Copy the low level ``source`` (``save_low_level``'s file) into the package as ``agent``'s
+    shipped one (``pipeline.shipped_pretrained_path``), atomically, and return where it went: the
+    low level a transfer takes where the user has pretrained none of their own. A file of another
+    body, or of another version of this one, is a BuddyError."""
+    if not source.is_file():
+        raise BuddyError(f"{source}: no low level to ship (train.pretrain writes OUT/low_level.pt)")
+    state = torch.load(source, map_location="cpu", weights_only=False)
+    if state.get("agent") != agent:
+        raise BuddyError(f"{source}: a low level of {state.get('agent')!r}, not of --agent {agent}")
+    key = get_embodiment(agent).content_key
+    if state.setdefault("body_key", key) != key:
+        raise BuddyError(f"{source}: pretrained on another version of the {agent} body; it cannot ship as this one's")
+    target = pipeline.shipped_pretrained_path(agent)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(target) as tmp:
+        torch.save(state, tmp)
+    return target
 
 
 def make_task(

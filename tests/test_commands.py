@@ -313,10 +313,40 @@ def test_pretrain_writes_a_low_level_that_fits_the_transfer_hierarchy(tmp_path, 
     lines = pipeline.load_pretrained_low_levels(transfer, {"stretch": tmp_path / "low_level.pt"})
     assert lines == [f"stretch: loaded pretrained low level {tmp_path / 'low_level.pt'}"]
     assert saved["agent"] == "stretch" and saved["iteration"] == 1
+    # the commands low level keeps its encoder at the rest command; rebuilt from the checkpoint alike
+    assert saved["rest"]["reference"].shape == (3 + 3 * 1,) and "0.weight" in saved["rest"]["encoder"]
+    from buddy_warp.pretraining import low_level_from_checkpoint
+
+    rebuilt = torch.load(low_level_from_checkpoint(tmp_path, [clip]), weights_only=False)
+    for key, value in saved["low_level"].items():
+        assert torch.equal(rebuilt["low_level"][key], value), key
+    torch.testing.assert_close(rebuilt["rest"]["reference"], saved["rest"]["reference"])
     run = torch.load(tmp_path / "checkpoint.pt", weights_only=False)["run"]
     assert (saved["gait_generator"], run["warm_start"]) == (False, False)  # no gait: no generator, no warm start
     err = capsys.readouterr().err
     assert "commands from" in err and "  zero action: speed " in err
+
+
+@pytest.mark.parametrize("agent", ["go2ar", "humanoid", "child"])
+def test_the_shipped_low_level_is_today_s_body_s_and_a_transfer_takes_it_by_default(agent, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # no low level of the user's own
+    path = pipeline.default_pretrained_path(agent)
+    assert path == pipeline.shipped_pretrained_path(agent) and path.is_file()
+    state = torch.load(path, weights_only=False)
+    assert state["agent"] == agent and state["body_key"] == get_embodiment(agent).content_key
+    clip = scenes.generate("handshake", 0)
+    config = EnvConfig(gait_generator=state["gait_generator"])
+    env = pipeline.make_env((agent, agent), pipeline.placeholder_graph(clip), 2, "cpu", 0, config, physics_threads=1)
+    transfer = pipeline.make_policy(env, (agent, agent))
+    lines = pipeline.load_pretrained_low_levels(transfer, {agent: path})
+    assert lines[0].startswith(f"{agent}: loaded the shipped low level {path}")
+    for key, value in state["low_level"].items():
+        assert torch.equal(transfer.low_level[agent].state_dict()[key], value), key
+    # the go2ar's commands low level keeps its rest latent, and the high level starts there; the
+    # humans' imitation low levels stand at latent 0, where the high level already starts
+    rest_lines = pipeline.start_at_rest(env, transfer, {agent: path}, 0)
+    assert ("rest" in state) == (agent == "go2ar")
+    assert len(rest_lines) == (agent == "go2ar") and all(f"rest latents of {agent} on 96 states" in line for line in rest_lines)
 
 
 def test_pretrain_with_an_unknown_task_or_body_is_one_line_and_exit_2(tmp_path, capsys):

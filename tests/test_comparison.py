@@ -94,3 +94,18 @@ def test_the_bench_writes_its_summary_json_after_each_run(tmp_path, monkeypatch,
     assert payload["iterations"] == 5 and [r["variant"] for r in payload["rows"]] == ["pretrained", "scratch"]
     assert payload["rows"][1]["seeds"] == [0] and payload["rows"][0]["seeds"] == []
     assert "| circling | scratch | 1 |" in capsys.readouterr().out
+
+
+def test_the_bench_runs_one_variant_alone_where_asked(tmp_path, monkeypatch):
+    low = tmp_path / "low.pt"
+    low.write_bytes(b"")
+    asked = []
+
+    def run_comparison(scenes, agents, variants, seeds, out, minutes, iterations, worlds, eval_episodes, after_each):
+        asked.append([(v.name, v.args) for v in variants])
+        return []
+
+    monkeypatch.setattr(comparison, "run_comparison", run_comparison)
+    low_level.main(["--pretrained", f"{low},{low}", "--variants", "pretrained", "--iterations", "5",
+                    "--out", str(tmp_path / "runs"), "--json", str(tmp_path / "s.json")])  # fmt: skip
+    assert asked == [[("pretrained", ("--pretrained", f"{low},{low}"))]]

@@ -103,6 +103,18 @@ def _up_axis(quat_xyzw: np.ndarray) -> np.ndarray:
 # -- descriptions -----------------------------------------------------------------------------
 
 
+def test_a_body_s_content_key_is_stable_and_changes_with_its_model_or_actuation():
+    from dataclasses import replace
+
+    go2ar = get_embodiment("go2ar")
+    assert go2ar.content_key == replace(go2ar).content_key and len(go2ar.content_key) == 16
+    keys = {get_embodiment(name).content_key for name in ("go2ar", "stretch", "humanoid", "child")}
+    assert len(keys) == 4
+    assert replace(go2ar, action_scale={**go2ar.action_scale, "default": 0.5}).content_key != go2ar.content_key
+    assert replace(go2ar, gait_frequency=2.0).content_key != go2ar.content_key
+    assert replace(go2ar, mjcf=lambda: go2ar.mjcf_text() + "<!-- -->").content_key != go2ar.content_key
+
+
 def test_unknown_embodiment_is_a_user_error_naming_the_known_ones():
     with pytest.raises(BuddyError, match="humanoid, child, go2ar, stretch"):
         get_embodiment("robot")

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from buddy_warp.embodiments import get_embodiment
 from buddy_warp.env import EnvConfig
 from buddy_warp.errors import BuddyError
 from buddy_warp.rl import (
@@ -340,13 +341,14 @@ def test_pretrained_low_level_loads_into_the_transfer_hierarchy_and_the_encoder_
     assert transfer.low_level["stretch"].obs_normalizer.count.item() == 80
 
 
-def test_pretrained_none_trains_every_low_level_from_scratch_and_a_missing_file_is_one_clear_error(tmp_path):
-    from buddy_warp.pipeline import load_pretrained_low_levels, pretrained_paths
+def test_pretrained_none_trains_every_low_level_from_scratch_and_a_missing_file_is_one_clear_error(tmp_path, monkeypatch):
+    from buddy_warp.pipeline import load_pretrained_low_levels, pretrained_paths, shipped_pretrained_path
     from buddy_warp.pretraining import save_low_level
     from buddy_warp.rl.modules import PrivilegedImitationPolicy
 
+    monkeypatch.chdir(tmp_path)  # no low level of the user's own: the go2ar's shipped one is the default
     assert pretrained_paths(None, ("stretch", "go2ar")) == {
-        "stretch": Path("runs/pretrain-stretch/low_level.pt"), "go2ar": Path("runs/pretrain-go2ar/low_level.pt")}  # fmt: skip
+        "stretch": Path("runs/pretrain-stretch/low_level.pt"), "go2ar": shipped_pretrained_path("go2ar")}  # fmt: skip
     assert pretrained_paths("none", ("stretch", "go2ar")) == {}
     transfer = HierarchicalActorCritic(("stretch", "stretch"), (60, 60), (6, 6), 120, low_level_obs_dims=(25, 25))
     before = {k: v.clone() for k, v in transfer.state_dict().items()}
@@ -357,6 +359,48 @@ def test_pretrained_none_trains_every_low_level_from_scratch_and_a_missing_file_
     assert pretrained_paths(f"{tmp_path / 's.pt'}", ("stretch", "stretch")) == {"stretch": tmp_path / "s.pt"}
     with pytest.raises(BuddyError, match=f"--pretrained {tmp_path / 'gone.pt'}: no such file"):
         pretrained_paths(str(tmp_path / "gone.pt"), ("stretch", "stretch"))
+
+
+def test_the_user_s_own_low_level_comes_before_the_shipped_one_and_one_of_another_body_version_is_refused(
+    tmp_path, monkeypatch, capsys
+):
+    import shutil
+
+    from buddy_warp import pipeline
+    from buddy_warp.pretraining import save_low_level, ship_low_level
+    from buddy_warp.rl.modules import PrivilegedImitationPolicy
+    from train.pretrain import main
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(pipeline, "SHIPPED_LOW_LEVELS", tmp_path / "shipped")
+    own = pipeline.own_pretrained_path("stretch")
+    assert pipeline.default_pretrained_path("stretch") == own  # neither exists: from scratch
+    (tmp_path / "run").mkdir()
+    save_low_level(tmp_path / "run" / "low_level.pt", PrivilegedImitationPolicy("stretch", 2, 25, 9, 6, 68), "stretch", 1, 0.0)
+    main(["--agent", "stretch", "--out", str(tmp_path / "run"), "--ship"])
+    shipped = tmp_path / "shipped" / "stretch.pt"
+    assert capsys.readouterr().out.strip().endswith(f"as {shipped}")
+    assert pipeline.default_pretrained_path("stretch") == shipped
+    transfer = HierarchicalActorCritic(("stretch", "stretch"), (60, 60), (6, 6), 120, low_level_obs_dims=(25, 25))
+    assert pipeline.load_pretrained_low_levels(transfer, {"stretch": shipped}) == [f"stretch: loaded the shipped low level {shipped}"]
+    own.parent.mkdir(parents=True)
+    shutil.copy(shipped, own)
+    assert pipeline.default_pretrained_path("stretch") == own
+    own.unlink()
+    # trained on another version of the body: the shipped one is passed over, a named one refused
+    state = torch.load(shipped, weights_only=False)
+    assert state["body_key"] == get_embodiment("stretch").content_key
+    state["body_key"] = "0" * 16
+    torch.save(state, shipped)
+    assert pipeline.default_pretrained_path("stretch") == own
+    with pytest.raises(BuddyError, match=f"{shipped}: pretrained on another version of the stretch body"):
+        pipeline.load_pretrained_low_levels(transfer, {"stretch": shipped})
+    with pytest.raises(BuddyError, match="another version of the stretch body"):
+        ship_low_level(shipped, "stretch")
+    with pytest.raises(BuddyError, match="a low level of 'stretch', not of --agent go2ar"):
+        ship_low_level(tmp_path / "run" / "low_level.pt", "go2ar")
+    with pytest.raises(BuddyError, match="no low level to ship"):
+        ship_low_level(tmp_path / "nothing.pt", "stretch")
 
 
 def test_a_body_that_keeps_its_pretrained_low_level_keeps_it_through_training_and_resume(tmp_path, monkeypatch):
@@ -389,3 +433,38 @@ def test_a_body_that_keeps_its_pretrained_low_level_keeps_it_through_training_an
             assert torch.equal(second[f"low_level.humanoid.{key}"], value), key
     assert not torch.equal(first["low_level.stretch.net.0.weight"], second["low_level.stretch.net.0.weight"])
     assert not torch.equal(first["high_level.0.weight"], second["high_level.0.weight"])
+
+
+def test_the_rest_latent_is_the_encoder_at_the_rest_command_and_the_high_level_is_fitted_to_it():
+    from buddy_warp.rl.modules import PrivilegedImitationPolicy
+    from buddy_warp.rl.rest import fit_high_level_at_rest, rest_latent, rest_state
+
+    torch.manual_seed(0)
+    pretrained = PrivilegedImitationPolicy("point", 2, 6, 3, 2, 18, SMALL_POLICY)
+    pretrained.update_normalizers(torch.randn(256, 18) * 2 + 1, torch.randn(256, 18))
+    command = torch.tensor([0.0, 0.0, 0.7])
+    rest = rest_latent(rest_state(pretrained, command, SMALL_POLICY.high_level_hidden), 6, SMALL_POLICY.latent_dim)
+    own = torch.randn(32, 6)
+    with torch.no_grad():
+        expected = torch.tanh(pretrained.encoder(torch.cat([own, pretrained.reference_normalizer(command.expand(32, -1))], -1)))
+        torch.testing.assert_close(rest(own), expected)
+
+    # a mixed pair: character 0's morphology has a rest latent, character 1's does not (latent 0)
+    env = PointMassPair(64, seed=0)
+    policy = HierarchicalActorCritic(("point", "other"), env.obs_dims, env.action_dims, env.critic_obs_dim, SMALL_POLICY)
+    policy.low_level["point"].load_state_dict(pretrained.low.state_dict())
+    fresh = PointMassPair(64, seed=1).reset()  # states the fit never saw
+
+    def latent_errors() -> tuple[float, float]:
+        with torch.no_grad():
+            high_in = torch.cat([norm(o) for norm, o in zip(policy.obs_normalizers, fresh["agent"])], dim=-1)
+            latents = torch.tanh(policy.high_level(high_in)).split(SMALL_POLICY.latent_dim, dim=-1)
+            target = rest(policy.low_level["point"].obs_normalizer(fresh["agent"][0]))
+        return float((latents[0] - target).abs().mean()), float(latents[1].abs().mean())
+
+    before = latent_errors()
+    figures = fit_high_level_at_rest(env, policy, {"point": rest}, steps=20, updates=400)
+    assert figures["samples"] == 20 * 64 and figures["last_error"] < 0.1 * figures["first_error"]
+    assert policy.obs_normalizers[0].count.item() == 20 * 64
+    after = latent_errors()
+    assert after[0] < 0.2 * before[0] and after[1] < 0.2 * before[1]

@@ -13,6 +13,9 @@ a gait (the go2ar) the commands task through its gait generator after a hindsigh
 A pretraining ends with an evaluation (``--evaluate`` runs it alone on a finished run, e.g. one
 trained on a GPU, here): the mean action played in fresh worlds, its falls and, for the commands
 task, how far it follows its commands beside the zero action, written to ``OUT/evaluation.json``.
+``--ship`` copies a run's low level into the package, where a transfer finds it when the user has
+pretrained none of their own (the shipped go2ar, humanoid and child low levels were made this way
+from GPU runs; ``docs/results.md``).
 """
 
 from __future__ import annotations
@@ -57,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-eval", action="store_true", help="skip the evaluation after training")
     p.add_argument("--evaluate", action="store_true",
                    help="only evaluate the run in --out (its last checkpoint), on --device, and write evaluation.json")
+    p.add_argument("--ship", action="store_true",
+                   help="only copy the low level of the run in --out into the package (buddy_warp/assets/low_levels/AGENT.pt): "
+                        "the one train.transfer takes where runs/pretrain-AGENT/low_level.pt does not exist")
     p.add_argument("--gait-generator", action=argparse.BooleanOptionalAction, default=None,
                    help="act through the body's gait generator (buddy_warp.gait; default: on for the commands task of a body "
                         "with a gait); a resumed run keeps its own choice")
@@ -86,6 +92,11 @@ def main(argv: list[str] | None = None) -> None:
             raise BuddyError(f"--scenes: unknown scene {name!r}; known: {', '.join(scenes.SCENE_NAMES)}")
     out = Path(args.out or f"runs/pretrain-{args.agent}")
     checkpoint = out / CHECKPOINT_NAME
+    if args.ship:
+        if checkpoint.is_file() and torch.load(checkpoint, map_location="cpu", weights_only=False).get("run", {}).get("task") == "commands":
+            pretraining.low_level_from_checkpoint(out, library(scene_names))  # with its rest latent
+        print(f"shipped {out / 'low_level.pt'} as {pretraining.ship_low_level(out / 'low_level.pt', args.agent)}")
+        return
     if checkpoint.is_file() and not args.resume and not args.evaluate:
         raise BuddyError(f"{out}: already holds a pretraining run; pass --resume or choose another --out")
     torch.set_num_threads(pipeline.torch_threads(resolve_physics("auto", args.device)))
@@ -119,9 +130,11 @@ def main(argv: list[str] | None = None) -> None:
         print(f"hindsight warm start: {figures['samples']} samples of {figures['segments']} segments, fit loss "
               f"{figures['first_loss']:.4f} -> {figures['last_loss']:.4f}", file=sys.stderr)
 
+    rest = task.rest_command() if args.task == "commands" else None
+
     def write_low_level(r: OnPolicyRunner) -> None:
         pretraining.save_low_level(out / "low_level.pt", policy, args.agent, r.iteration, r.history[-1]["mean_reward"],
-                                   args.gait_generator)  # fmt: skip
+                                   args.gait_generator, rest)  # fmt: skip
 
     runner.learn(progress=not args.no_progress, on_iteration=write_low_level)
     last = runner.history[-1] if runner.history else {}

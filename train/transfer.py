@@ -15,7 +15,8 @@ train.transfer ...`` (gloo on CPU, NCCL on GPUs); rank 0 writes. The run folder'
 The training reward is the env's reward (r_ic plus its regularisers, early termination on falls)
 plus, unless ``--shaping 0``, the dense shaping of ``buddy_warp.rl.shaping``; the logged and
 evaluated r_ic is always the env's own. The low level of each body starts from
-``runs/pretrain-<body>/low_level.pt`` (``train.pretrain``) where present, else from scratch (said so).
+``runs/pretrain-<body>/low_level.pt`` (``train.pretrain``) where present, else from the one shipped
+with the package for the body (go2ar, humanoid, child), else from scratch (said so).
 """
 
 from __future__ import annotations
@@ -74,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="on CUDA, launch the environment step kernel by kernel instead of replaying it as a CUDA graph")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--pretrained", default=None, help="pretrained low level(s), comma-separated, or none "
-                   "(default runs/pretrain-<agent>/low_level.pt where present)")
+                   "(default runs/pretrain-<agent>/low_level.pt where present, else the body's shipped one)")
     p.add_argument("--gait-generator", action="store_true",
                    help="a body with a gait acts through its gait generator (buddy_warp.gait; on by itself where a pretrained "
                         "low level was trained through it; a resumed run keeps its own)")
@@ -194,6 +195,7 @@ def main(argv: list[str] | None = None) -> None:
         if args.resume:
             print(f"note: {folder.path} holds no checkpoint; starting a new run", file=sys.stderr)
         info["low_level"] = pipeline.load_pretrained_low_levels(policy, pretrained)
+        info["low_level"] += pipeline.start_at_rest(env, policy, pretrained, seed)
         info["fixed_low_levels"] = pipeline.fixed_low_levels(policy)
         if rank() == 0:
             for line in info["low_level"]:

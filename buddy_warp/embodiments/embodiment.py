@@ -11,6 +11,7 @@ limits); a velocity dof's (the Stretch wheels) target velocity is ``action_scale
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -202,6 +203,17 @@ class Embodiment:
     @functools.cached_property
     def _compiled(self) -> mujoco.MjModel:
         return compile_mjcf(self.mjcf_text(), self.name)
+
+    @functools.cached_property
+    def content_key(self) -> str:
+        """A digest of what a policy trained on this body depends on: its model (the MJCF), its
+        action mapping (offset and scale per joint) and its gait. A pretrained low level records it,
+        so that one trained on another version of the body is not taken for this one's."""
+        digest = hashlib.sha256(self.mjcf_text().encode())
+        for array in (self.action_offset, self.action_scale_array):
+            digest.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
+        digest.update(repr((self.gait, float(self.gait_frequency))).encode())
+        return digest.hexdigest()[:16]
 
     @functools.cached_property
     def neutral_joint_q(self) -> np.ndarray:

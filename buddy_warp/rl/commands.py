@@ -219,6 +219,13 @@ class CommandTrackingTask:
         for prev in self._previous:
             prev.masked_fill_(mask[:, None], 0.0)
 
+    def rest_command(self) -> torch.Tensor:
+        """[command_dim] standing still: no velocity, no turning, the hands at the library's mean
+        targets (both persons', every frame)."""
+        rest = self.commands.mean(dim=(0, 1))
+        rest[:3] = 0.0
+        return rest
+
     def command(self, a: int, frame: torch.Tensor) -> torch.Tensor:
         """Character a's command at reference ``frame`` [W] -> [W, command_dim] (offsets included)."""
         return self.commands[a][frame.long()] + self._offsets[a]
