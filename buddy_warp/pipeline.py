@@ -159,11 +159,13 @@ def shipped_pretrained_path(agent: str) -> Path:
 def default_pretrained_path(agent: str) -> Path:
     """The low level a transfer takes by default: the user's own (``own_pretrained_path``) where it
     exists, else the one shipped with the package where it was trained on this version of the body
-    (its ``body_key``), else the user's path (missing: the low level is trained from scratch)."""
+    (its ``body_key``) and shipped as the default (``"default"``: one measured not to pay yet ships
+    for ``--pretrained FILE`` alone), else the user's path (missing: trained from scratch)."""
     own = own_pretrained_path(agent)
     shipped = shipped_pretrained_path(agent)
     if not own.is_file() and shipped.is_file():
-        if torch.load(shipped, map_location="cpu", weights_only=False).get("body_key") == get_embodiment(agent).content_key:
+        state = torch.load(shipped, map_location="cpu", weights_only=False)
+        if state.get("body_key") == get_embodiment(agent).content_key and state.get("default", True):
             return shipped
     return own
 

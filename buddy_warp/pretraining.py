@@ -111,11 +111,12 @@ def low_level_from_checkpoint(out: Path, clips: list[InteractionClip]) -> Path:
     return out / "low_level.pt"
 
 
-def ship_low_level(source: Path, agent: str) -> Path:
+def ship_low_level(source: Path, agent: str, default: bool = True) -> Path:
     """Copy the low level ``source`` (``save_low_level``'s file) into the package as ``agent``'s
-    shipped one (``pipeline.shipped_pretrained_path``), atomically, and return where it went: the
-    low level a transfer takes where the user has pretrained none of their own. A file of another
-    body, or of another version of this one, is a BuddyError."""
+    shipped one (``pipeline.shipped_pretrained_path``), atomically, and return where it went: with
+    ``default``, the low level a transfer takes where the user has pretrained none of their own,
+    else one for ``--pretrained FILE`` alone. A file of another body, or of another version of this
+    one, is a BuddyError."""
     if not source.is_file():
         raise BuddyError(f"{source}: no low level to ship (train.pretrain writes OUT/low_level.pt)")
     state = torch.load(source, map_location="cpu", weights_only=False)
@@ -124,6 +125,7 @@ def ship_low_level(source: Path, agent: str) -> Path:
     key = get_embodiment(agent).content_key
     if state.setdefault("body_key", key) != key:
         raise BuddyError(f"{source}: pretrained on another version of the {agent} body; it cannot ship as this one's")
+    state["default"] = bool(default)
     target = pipeline.shipped_pretrained_path(agent)
     target.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(target) as tmp:

@@ -346,9 +346,9 @@ def test_pretrained_none_trains_every_low_level_from_scratch_and_a_missing_file_
     from buddy_warp.pretraining import save_low_level
     from buddy_warp.rl.modules import PrivilegedImitationPolicy
 
-    monkeypatch.chdir(tmp_path)  # no low level of the user's own: the go2ar's shipped one is the default
-    assert pretrained_paths(None, ("stretch", "go2ar")) == {
-        "stretch": Path("runs/pretrain-stretch/low_level.pt"), "go2ar": shipped_pretrained_path("go2ar")}  # fmt: skip
+    monkeypatch.chdir(tmp_path)  # no low level of the user's own: the humanoid's shipped one is the default
+    assert pretrained_paths(None, ("stretch", "humanoid")) == {
+        "stretch": Path("runs/pretrain-stretch/low_level.pt"), "humanoid": shipped_pretrained_path("humanoid")}  # fmt: skip
     assert pretrained_paths("none", ("stretch", "go2ar")) == {}
     transfer = HierarchicalActorCritic(("stretch", "stretch"), (60, 60), (6, 6), 120, low_level_obs_dims=(25, 25))
     before = {k: v.clone() for k, v in transfer.state_dict().items()}
@@ -387,6 +387,12 @@ def test_the_user_s_own_low_level_comes_before_the_shipped_one_and_one_of_anothe
     shutil.copy(shipped, own)
     assert pipeline.default_pretrained_path("stretch") == own
     own.unlink()
+    # shipped for --pretrained FILE alone: no default, still loaded where named
+    main(["--agent", "stretch", "--out", str(tmp_path / "run"), "--ship", "explicit"])
+    assert capsys.readouterr().out.strip().endswith("(for --pretrained FILE alone)")
+    assert pipeline.default_pretrained_path("stretch") == own
+    assert pipeline.load_pretrained_low_levels(transfer, {"stretch": shipped}) == [f"stretch: loaded the shipped low level {shipped}"]
+    main(["--agent", "stretch", "--out", str(tmp_path / "run"), "--ship"])
     # trained on another version of the body: the shipped one is passed over, a named one refused
     state = torch.load(shipped, weights_only=False)
     assert state["body_key"] == get_embodiment("stretch").content_key

@@ -14,8 +14,9 @@ A pretraining ends with an evaluation (``--evaluate`` runs it alone on a finishe
 trained on a GPU, here): the mean action played in fresh worlds, its falls and, for the commands
 task, how far it follows its commands beside the zero action, written to ``OUT/evaluation.json``.
 ``--ship`` copies a run's low level into the package, where a transfer finds it when the user has
-pretrained none of their own (the shipped go2ar, humanoid and child low levels were made this way
-from GPU runs; ``docs/results.md``).
+pretrained none of their own (``--ship explicit``: for ``--pretrained FILE`` alone). The humanoid's
+and the child's shipped low levels were made this way from GPU runs, and the go2ar's, which ships
+explicit: transfers from it do not pay yet (``docs/results.md``).
 """
 
 from __future__ import annotations
@@ -60,9 +61,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-eval", action="store_true", help="skip the evaluation after training")
     p.add_argument("--evaluate", action="store_true",
                    help="only evaluate the run in --out (its last checkpoint), on --device, and write evaluation.json")
-    p.add_argument("--ship", action="store_true",
+    p.add_argument("--ship", nargs="?", const="default", choices=("default", "explicit"), default=None,
                    help="only copy the low level of the run in --out into the package (buddy_warp/assets/low_levels/AGENT.pt): "
-                        "the one train.transfer takes where runs/pretrain-AGENT/low_level.pt does not exist")
+                        "default, the one train.transfer takes where runs/pretrain-AGENT/low_level.pt does not exist; "
+                        "explicit, one for --pretrained FILE alone")
     p.add_argument("--gait-generator", action=argparse.BooleanOptionalAction, default=None,
                    help="act through the body's gait generator (buddy_warp.gait; default: on for the commands task of a body "
                         "with a gait); a resumed run keeps its own choice")
@@ -95,7 +97,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.ship:
         if checkpoint.is_file() and torch.load(checkpoint, map_location="cpu", weights_only=False).get("run", {}).get("task") == "commands":
             pretraining.low_level_from_checkpoint(out, library(scene_names))  # with its rest latent
-        print(f"shipped {out / 'low_level.pt'} as {pretraining.ship_low_level(out / 'low_level.pt', args.agent)}")
+        target = pretraining.ship_low_level(out / "low_level.pt", args.agent, default=args.ship == "default")
+        print(f"shipped {out / 'low_level.pt'} as {target}" + ("" if args.ship == "default" else " (for --pretrained FILE alone)"))
         return
     if checkpoint.is_file() and not args.resume and not args.evaluate:
         raise BuddyError(f"{out}: already holds a pretraining run; pass --resume or choose another --out")

@@ -16,7 +16,7 @@ The training reward is the env's reward (r_ic plus its regularisers, early termi
 plus, unless ``--shaping 0``, the dense shaping of ``buddy_warp.rl.shaping``; the logged and
 evaluated r_ic is always the env's own. The low level of each body starts from
 ``runs/pretrain-<body>/low_level.pt`` (``train.pretrain``) where present, else from the one shipped
-with the package for the body (go2ar, humanoid, child), else from scratch (said so).
+with the package as the body's default (the humanoid's, the child's), else from scratch (said so).
 """
 
 from __future__ import annotations
