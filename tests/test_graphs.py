@@ -163,13 +163,28 @@ def test_every_builtin_scene_has_its_shipped_graph_with_the_demonstration_featur
     np.testing.assert_allclose(graph.features, np.concatenate([p2 - p1, (p1 + p2) / 2], -1), atol=1e-6)
 
 
-def test_rebuilding_the_cheapest_shipped_graph_gives_the_same_edges(tmp_path, monkeypatch):
+def test_rebuilding_the_cheapest_shipped_graph_gives_one_graph_on_any_thread_count(tmp_path, monkeypatch):
+    """The build trains a selector, so its picks are bit-exact only on the same CPU kernels and
+    library versions: on another processor (another vector width of torch's kernels) the training
+    takes another path and picks other edges, so a rebuild is compared with itself on another
+    thread count, and with the shipped graph only in what every build must hold."""
     monkeypatch.setenv("BUDDY_WARP_CACHE", str(tmp_path))
     clip = min((scenes.generate(scene, 0) for scene in scenes.SCENE_NAMES), key=lambda c: c.num_frames)
     _, path = _shipped_path(clip)
-    rebuilt, source = graph_for_clip(clip, rebuild=True, progress=False)
-    assert source.startswith("built")
-    np.testing.assert_array_equal(rebuilt.edge_index, load_eig(path).edge_index)
+    shipped = load_eig(path)
+    threads = torch.get_num_threads()
+    builds = []
+    try:
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            rebuilt, source = graph_for_clip(clip, rebuild=True, progress=False)
+            assert source.startswith("built")
+            builds.append(rebuilt)
+    finally:
+        torch.set_num_threads(threads)
+    np.testing.assert_array_equal(builds[0].edge_index, builds[1].edge_index)
+    np.testing.assert_array_equal(builds[0].features, builds[1].features)
+    assert builds[0].edge_index.shape == shipped.edge_index.shape and np.all(builds[0].edge_index[:, 0] == 0)
 
 
 def test_shipped_graphs_hold_the_demonstrations_contacts():
