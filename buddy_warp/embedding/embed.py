@@ -37,7 +37,8 @@ gradients reach the selection through the attention weights.
 The EIG's edges at frame t are character 1's selection on the demonstration (eval mode: argmax,
 no noise), written as (vertex of character 1, vertex of character 2); edge 0 is the root edge.
 Training runs under ``reproducible_torch``: the same seed, MVAE and versions give the same graph
-on any thread count.
+on any thread count, on one processor; on another (another vector width of torch's CPU kernels)
+the training takes another path, and a rebuild may pick other edges than the shipped graph.
 """
 
 from __future__ import annotations
