@@ -206,12 +206,17 @@ def pretrained_gait_generator(paths: dict[str, Path], requested: bool) -> tuple[
     return on, lines
 
 
-def load_pretrained_low_levels(policy: HierarchicalActorCritic, paths: dict[str, Path]) -> list[str]:
+def load_pretrained_low_levels(
+    policy: HierarchicalActorCritic, paths: dict[str, Path], env: Any = None, seed: int = 0
+) -> list[str]:
     """Load each morphology's pretrained low level (parameters, log-std, observation statistics)
     where its file exists; returns one line per morphology saying what happened. Where any was
-    loaded, the high level starts its latents at the centre (``start_latents_at_the_centre``)."""
+    loaded, the high level starts its latents at the centre (``start_latents_at_the_centre``); given
+    ``env``, where a loaded file keeps its rest latent (``rl.rest``), the high level's latents are then
+    fitted to it on ``env`` (every other character's to latent 0), and one more line says so."""
     lines = []
     loaded = False
+    rests = {}
     for name, low in policy.low_level.items():
         path = paths.get(name)
         if path is None:
@@ -223,39 +228,28 @@ def load_pretrained_low_levels(policy: HierarchicalActorCritic, paths: dict[str,
         state = torch.load(path, map_location="cpu", weights_only=False)
         if (state["obs_dim"], state["action_dim"], state["latent_dim"]) != (low.obs_dim, low.action_dim, low.latent_dim):
             raise BuddyError(f"{path}: pretrained low level does not fit {name} (observation/action/latent sizes differ)")
-        if state.get("body_key", get_embodiment(name).content_key) != get_embodiment(name).content_key:
+        body = get_embodiment(name)
+        if state.get("body_key", body.content_key) != body.content_key:
             raise BuddyError(f"{path}: pretrained on another version of the {name} body; pretrain it again "
                              f"(python -m train.pretrain --agent {name}) or pass --pretrained none")
         low.load_state_dict(state["low_level"])
         loaded = True
+        if "rest" in state:
+            rests[name] = rest_latent(state["rest"], low.obs_dim, low.latent_dim, next(policy.parameters()).device)
         shipped = path.resolve() == shipped_pretrained_path(name).resolve()
         what = f"the shipped low level {path}" if shipped else f"pretrained low level {path}"
-        if get_embodiment(name).fine_tune_pretrained:
+        if body.fine_tune_pretrained:
             lines.append(f"{name}: loaded {what}")
         else:
             keep_low_levels_fixed(policy, [name])
             lines.append(f"{name}: loaded {what}, kept as pretrained (the body's default)")
     if loaded:
         policy.start_latents_at_the_centre()
+    if env is not None and rests:
+        figures = fit_high_level_at_rest(env, policy, rests, seed=seed)
+        lines.append(f"high level fitted to the rest latents of {', '.join(sorted(rests))} on {figures['samples']} states "
+                     f"(latent error {figures['first_error']:.4f} -> {figures['last_error']:.4f})")
     return lines
-
-
-def start_at_rest(env: Any, policy: HierarchicalActorCritic, paths: dict[str, Path], seed: int) -> list[str]:
-    """Where a loaded low level keeps its rest latent (``rl.rest``), fit the high level's latents to
-    it before PPO (every other character's to latent 0); returns the lines that say so (none where
-    no file keeps one)."""
-    rests = {}
-    for name, path in sorted(paths.items()):
-        if name in policy.low_level and path.is_file():
-            state = torch.load(path, map_location="cpu", weights_only=False)
-            if "rest" in state:
-                low = policy.low_level[name]
-                rests[name] = rest_latent(state["rest"], low.obs_dim, low.latent_dim, next(policy.parameters()).device)
-    if not rests:
-        return []
-    figures = fit_high_level_at_rest(env, policy, rests, seed=seed)
-    return [f"high level fitted to the rest latents of {', '.join(rests)} on {figures['samples']} states "
-            f"(latent error {figures['first_error']:.4f} -> {figures['last_error']:.4f})"]
 
 
 def keep_low_levels_fixed(policy: HierarchicalActorCritic, names: list[str]) -> None:

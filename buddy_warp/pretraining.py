@@ -92,13 +92,15 @@ def save_low_level(
         torch.save(state, tmp)
 
 
-def low_level_from_checkpoint(out: Path, clips: list[InteractionClip]) -> Path:
+def low_level_from_checkpoint(out: Path, clips: list[InteractionClip], state: dict[str, Any] | None = None) -> Path:
     """Write ``out/low_level.pt`` anew from the run's last checkpoint (``save_low_level``, the rest
-    command of a commands run included; ``clips``: its motion library) and return its path."""
+    command of a commands run included; ``clips``: its motion library; ``state``: the checkpoint,
+    where already read) and return its path."""
     checkpoint = out / CHECKPOINT_NAME
-    if not checkpoint.is_file():
-        raise BuddyError(f"{out}: no pretraining run ({CHECKPOINT_NAME} missing)")
-    state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    if state is None:
+        if not checkpoint.is_file():
+            raise BuddyError(f"{out}: no pretraining run ({CHECKPOINT_NAME} missing)")
+        state = torch.load(checkpoint, map_location="cpu", weights_only=False)
     run = state.get("run", {})
     agent, task_name, generator = run.get("agent"), run.get("task"), bool(run.get("gait_generator", False))
     if task_name != "commands":
@@ -109,6 +111,17 @@ def low_level_from_checkpoint(out: Path, clips: list[InteractionClip]) -> Path:
     save_low_level(out / "low_level.pt", policy, agent, int(state["iteration"]), float(last.get("mean_reward", float("nan"))),
                    generator, task.rest_command())  # fmt: skip
     return out / "low_level.pt"
+
+
+def ship_run(out: Path, agent: str, clips: list[InteractionClip], default: bool = True) -> Path:
+    """Ship the low level of the pretraining run in ``out`` (``ship_low_level``): a commands run's
+    rebuilt from its last checkpoint first, so that it keeps its rest latent; any other as written."""
+    checkpoint = out / CHECKPOINT_NAME
+    if checkpoint.is_file():
+        state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+        if state.get("run", {}).get("task") == "commands":
+            low_level_from_checkpoint(out, clips, state)
+    return ship_low_level(out / "low_level.pt", agent, default)
 
 
 def ship_low_level(source: Path, agent: str, default: bool = True) -> Path:

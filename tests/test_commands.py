@@ -340,13 +340,13 @@ def test_the_shipped_low_level_is_today_s_body_s_and_the_humans_are_a_transfer_s
     config = EnvConfig(gait_generator=state["gait_generator"])
     env = pipeline.make_env((agent, agent), pipeline.placeholder_graph(clip), 2, "cpu", 0, config, physics_threads=1)
     transfer = pipeline.make_policy(env, (agent, agent))
-    lines = pipeline.load_pretrained_low_levels(transfer, {agent: path})
+    lines = pipeline.load_pretrained_low_levels(transfer, {agent: path}, env, seed=0)
     assert lines[0].startswith(f"{agent}: loaded the shipped low level {path}")
     for key, value in state["low_level"].items():
         assert torch.equal(transfer.low_level[agent].state_dict()[key], value), key
     # the go2ar's commands low level keeps its rest latent, and the high level starts there; the
     # humans' imitation low levels stand at latent 0, where the high level already starts
-    rest_lines = pipeline.start_at_rest(env, transfer, {agent: path}, 0)
+    rest_lines = lines[1:]
     assert ("rest" in state) == (agent == "go2ar")
     assert len(rest_lines) == (agent == "go2ar") and all(f"rest latents of {agent} on 96 states" in line for line in rest_lines)
 

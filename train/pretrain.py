@@ -95,9 +95,7 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out or f"runs/pretrain-{args.agent}")
     checkpoint = out / CHECKPOINT_NAME
     if args.ship:
-        if checkpoint.is_file() and torch.load(checkpoint, map_location="cpu", weights_only=False).get("run", {}).get("task") == "commands":
-            pretraining.low_level_from_checkpoint(out, library(scene_names))  # with its rest latent
-        target = pretraining.ship_low_level(out / "low_level.pt", args.agent, default=args.ship == "default")
+        target = pretraining.ship_run(out, args.agent, library(scene_names), default=args.ship == "default")
         print(f"shipped {out / 'low_level.pt'} as {target}" + ("" if args.ship == "default" else " (for --pretrained FILE alone)"))
         return
     if checkpoint.is_file() and not args.resume and not args.evaluate:

@@ -194,8 +194,7 @@ def main(argv: list[str] | None = None) -> None:
     else:
         if args.resume:
             print(f"note: {folder.path} holds no checkpoint; starting a new run", file=sys.stderr)
-        info["low_level"] = pipeline.load_pretrained_low_levels(policy, pretrained)
-        info["low_level"] += pipeline.start_at_rest(env, policy, pretrained, seed)
+        info["low_level"] = pipeline.load_pretrained_low_levels(policy, pretrained, env, seed)
         info["fixed_low_levels"] = pipeline.fixed_low_levels(policy)
         if rank() == 0:
             for line in info["low_level"]:

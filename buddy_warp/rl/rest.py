@@ -76,7 +76,7 @@ def fit_high_level_at_rest(
     obs = env.reset()
     with torch.no_grad():
         for _ in range(steps):
-            per_character = [o for o in obs["agent"]]
+            per_character = list(obs["agent"])
             for normalizer, o in zip(policy.obs_normalizers, per_character):
                 normalizer.update(o)
             latents, actions = [], []
@@ -100,7 +100,6 @@ def fit_high_level_at_rest(
 
     with torch.no_grad():
         first = float(((torch.tanh(policy.high_level(normalised(inputs))) - targets) ** 2).mean())
-    last = first
     for _ in range(updates):
         pick = torch.randint(inputs.shape[0], (min(batch, inputs.shape[0]),), generator=generator).to(device)
         loss = ((torch.tanh(policy.high_level(normalised(inputs[pick]))) - targets[pick]) ** 2).mean()
