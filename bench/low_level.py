@@ -26,7 +26,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m bench.low_level", description=__doc__.split("\n\n")[0])
     p.add_argument("--agents", default="go2ar,go2ar", help="the pair (both low levels pretrained or neither)")
     p.add_argument("--scenes", nargs="+", default=["circling", "sparring"])
-    p.add_argument("--seeds", type=int, default=3, help="training seeds 0 .. N-1 per variant")
+    p.add_argument("--seeds", type=int, default=3, help="training seeds per variant: --first-seed .. --first-seed + N - 1")
+    p.add_argument("--first-seed", type=int, default=0,
+                   help="the first of the seeds (to add seeds beside runs made elsewhere, or split them across machines)")
     budget = p.add_mutually_exclusive_group()
     budget.add_argument("--iterations", type=int, default=None, help="PPO iterations per run (equal experience)")
     budget.add_argument("--minutes", type=float, default=None, help="training minutes per run (default 20)")
@@ -50,6 +52,8 @@ def main(argv: list[str] | None = None) -> None:
         raise BuddyError(f"unknown scene {unknown[0]!r} (known: {', '.join(SCENE_NAMES)})")
     if args.seeds < 1:
         raise BuddyError(f"--seeds {args.seeds}: need at least one seed")
+    if args.first_seed < 0:
+        raise BuddyError(f"--first-seed {args.first_seed}: seeds are not negative")
     minutes = 20.0 if args.minutes is None and args.iterations is None else args.minutes
     check_budget(1 if args.worlds is None else args.worlds, minutes, args.iterations)
     pretrained = args.pretrained or ",".join(str(pipeline.default_pretrained_path(a)) for a in agents)
@@ -58,7 +62,7 @@ def main(argv: list[str] | None = None) -> None:
             raise BuddyError(f"{path}: no pretrained low level (make it with python -m train.pretrain --agent ...)")
     both = (comparison.Variant("pretrained", ("--pretrained", pretrained)), comparison.Variant("scratch", ("--pretrained", "none")))
     variants = [v for v in both if v.name in args.variants]
-    seeds, out = list(range(args.seeds)), Path(args.out)
+    seeds, out = list(range(args.first_seed, args.first_seed + args.seeds)), Path(args.out)
 
     def report() -> None:
         rows = comparison.summarise(args.scenes, variants, seeds, out)

@@ -180,12 +180,12 @@ def reference_reward(task: CommandTrackingTask, obs: dict, frame: np.ndarray, ac
         cmd = task.commands[a].numpy().astype(np.float64)[frame] + offsets[a]
         points = numpy_hand_points(body_q, env.slots[a], task.hands.bodies, task.hands.offsets)  # [W, H, 3]
         err_h = [((points[:, h] - cmd[:, 3 + 3 * h : 6 + 3 * h]) ** 2).sum(1) for h in range(len(task.hands.bodies))]
-        hand_term = np.mean([np.exp(-e / w.hand_scale**2) for e in err_h], axis=0)
+        hand_term = np.mean([w.w_hand * np.exp(-e / w.hand_scale**2) + w.w_reach * np.exp(-e / w.reach_scale**2) for e in err_h], axis=0)
         velocity = np.exp(-((own[:, 7:9] - cmd[:, :2]) ** 2).sum(1) / w.velocity_scale**2)
         turning = np.exp(-((own[:, 12] - cmd[:, 2]) ** 2) / w.yaw_scale**2)
         rate = ((np.clip(actions[a], -1, 1) - previous[a]) ** 2).mean(1)
         upright = np.clip(own[:, 6], 0, None)
-        total += w.w_velocity * velocity + w.w_yaw * turning + w.w_hand * hand_term + w.w_upright * upright - w.w_action_rate * rate
+        total += w.w_velocity * velocity + w.w_yaw * turning + hand_term + w.w_upright * upright - w.w_action_rate * rate
         touching = numpy_foot_heights(body_q, env.slots[a], body) < threshold
         moving = np.linalg.norm(cmd[:, :2], axis=1) > w.air_command_speed
         paid = numpy_touchdowns(air[a], touching, env.policy_dt, w.air_target)

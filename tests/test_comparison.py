@@ -109,3 +109,21 @@ def test_the_bench_runs_one_variant_alone_where_asked(tmp_path, monkeypatch):
     low_level.main(["--pretrained", f"{low},{low}", "--variants", "pretrained", "--iterations", "5",
                     "--out", str(tmp_path / "runs"), "--json", str(tmp_path / "s.json")])  # fmt: skip
     assert asked == [[("pretrained", ("--pretrained", f"{low},{low}"))]]
+
+
+def test_the_bench_starts_its_seeds_where_asked_and_refuses_a_negative_one(tmp_path, monkeypatch, capsys):
+    low = tmp_path / "low.pt"
+    low.write_bytes(b"")
+    asked = []
+
+    def run_comparison(scenes, agents, variants, seeds, out, minutes, iterations, worlds, eval_episodes, after_each):
+        asked.append(list(seeds))
+        return []
+
+    monkeypatch.setattr(comparison, "run_comparison", run_comparison)
+    common = ["--pretrained", f"{low},{low}", "--iterations", "5", "--out", str(tmp_path / "runs"), "--json", str(tmp_path / "s.json")]
+    low_level.main([*common, "--seeds", "2", "--first-seed", "2"])
+    assert asked == [[2, 3]]
+    with pytest.raises(SystemExit) as exc:
+        low_level.main([*common, "--first-seed", "-1"])
+    assert exc.value.code == 2 and "--first-seed -1" in capsys.readouterr().err

@@ -17,10 +17,14 @@ so the latent space is what the transfer's high level steers.
 
 Reward per world, the mean over both characters of
 ``w_velocity exp(-|v_xy - c_v|^2 / s_v^2) + w_yaw exp(-(w_z - c_w)^2 / s_w^2)
-+ w_hand mean_h exp(-|p_h - c_h|^2 / s_h^2) + w_upright max(0, z_z)
++ mean_h (w_hand exp(-|p_h - c_h|^2 / s_h^2) + w_reach exp(-|p_h - c_h|^2 / s_r^2)) + w_upright max(0, z_z)
 - w_action_rate mean((a_t - a_{t-1})^2) + [|c_v| > v_air] (w_air sum_f [touchdown_f] (t_air,f - t_target)
 + w_gait g)``,
-where z_z is the vertical component of the root's up axis. The last term, for a body with feet,
+where z_z is the vertical component of the root's up axis. The hand is paid at two scales: the
+fine one (s_h, about a gripper's size) says where the target is only within a few of its widths, and
+the targets the motion library draws start half a metre or more from where a standing body holds its
+hand, where exp(-d^2 / s_h^2) and its gradient vanish; the coarse one (s_r, about an arm's reach)
+leads the hand there from anywhere in reach. The last term, for a body with feet,
 pays each foot at the step it touches down for the time it was in the air beyond ``t_target``
 (and charges a shorter swing), while the command asks for motion: without it, shuffling or
 standing earns the velocity terms' partial credit, and the swing of a walking gait is rare under
@@ -71,7 +75,8 @@ class CommandReward:
 
     w_velocity: float = 0.4
     w_yaw: float = 0.2
-    w_hand: float = 0.3
+    w_hand: float = 0.2
+    w_reach: float = 0.15
     w_upright: float = 0.1
     w_action_rate: float = 0.05
     w_air: float = 0.5
@@ -79,6 +84,7 @@ class CommandReward:
     velocity_scale: float = 0.3  # m/s
     yaw_scale: float = 0.6  # rad/s
     hand_scale: float = 0.12  # m
+    reach_scale: float = 0.4  # m
     air_target: float = 0.3  # s
     air_command_speed: float = 0.1  # m/s
     contact_margin: float = 0.02  # m
@@ -257,7 +263,7 @@ class CommandTrackingTask:
             total += (
                 w.w_velocity * torch.exp(-velocity_err / w.velocity_scale**2)
                 + w.w_yaw * torch.exp(-yaw_err / w.yaw_scale**2)
-                + w.w_hand * torch.exp(-hand_err / w.hand_scale**2).mean(1)
+                + (w.w_hand * torch.exp(-hand_err / w.hand_scale**2) + w.w_reach * torch.exp(-hand_err / w.reach_scale**2)).mean(1)
                 + w.w_upright * own[:, UP_Z].clamp_min(0.0)
                 - w.w_action_rate * rate
             )
