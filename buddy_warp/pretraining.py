@@ -107,7 +107,7 @@ def low_level_from_checkpoint(out: Path, clips: list[InteractionClip], state: di
         raise BuddyError(f"{checkpoint}: only a commands run's low level is rebuilt from its checkpoint, not {task_name!r}")
     task, policy = make_task(agent, task_name, clips, 1, "cpu", 0, generator)
     policy.load_state_dict(state["policy"])
-    last = state.get("history", [{}])[-1] if state.get("history") else {}
+    last = (state.get("history") or [{}])[-1]
     save_low_level(out / "low_level.pt", policy, agent, int(state["iteration"]), float(last.get("mean_reward", float("nan"))),
                    generator, task.rest_command())  # fmt: skip
     return out / "low_level.pt"

@@ -171,11 +171,15 @@ class HierarchicalActorCritic(GaussianActorCritic):
             self.low_level[name].obs_normalizer.update(torch.cat(pooled[name], dim=0))
         self.critic_normalizer.update(critic_obs)
 
+    def high_level_latents(self, actor_obs: torch.Tensor) -> torch.Tensor:
+        """``actor_obs [N, sum(obs_dims)]`` -> the characters' latents, concatenated ``[N, characters * latent_dim]``."""
+        high_in = torch.cat([norm(o) for norm, o in zip(self.obs_normalizers, self.split_obs(actor_obs))], dim=-1)
+        return torch.tanh(self.high_level(high_in))
+
     def action_mean_and_std(self, actor_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``actor_obs [N, sum(obs_dims)]`` -> (mean, std), each ``[N, sum(action_dims)]``."""
         per_character = self.split_obs(actor_obs)
-        high_in = torch.cat([norm(o) for norm, o in zip(self.obs_normalizers, per_character)], dim=-1)
-        latents = torch.tanh(self.high_level(high_in)).split(self.latent_dim, dim=-1)
+        latents = self.high_level_latents(actor_obs).split(self.latent_dim, dim=-1)
         means, stds = [], []
         for i, (obs, latent) in enumerate(zip(per_character, latents)):
             low = self.low_level_of(i)

@@ -93,19 +93,14 @@ def fit_high_level_at_rest(
     inputs, targets = torch.cat(inputs), torch.cat(targets)
     optimiser = torch.optim.Adam(policy.high_level.parameters(), lr=lr)
     generator = torch.Generator(device="cpu").manual_seed(seed)
-
-    def normalised(x: torch.Tensor) -> torch.Tensor:
-        parts = torch.split(x, policy.obs_dims, dim=-1)
-        return torch.cat([norm(p) for norm, p in zip(policy.obs_normalizers, parts)], dim=-1)
-
     with torch.no_grad():
-        first = float(((torch.tanh(policy.high_level(normalised(inputs))) - targets) ** 2).mean())
+        first = float(((policy.high_level_latents(inputs) - targets) ** 2).mean())
     for _ in range(updates):
         pick = torch.randint(inputs.shape[0], (min(batch, inputs.shape[0]),), generator=generator).to(device)
-        loss = ((torch.tanh(policy.high_level(normalised(inputs[pick]))) - targets[pick]) ** 2).mean()
+        loss = ((policy.high_level_latents(inputs[pick]) - targets[pick]) ** 2).mean()
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
     with torch.no_grad():
-        last = float(((torch.tanh(policy.high_level(normalised(inputs))) - targets) ** 2).mean())
+        last = float(((policy.high_level_latents(inputs) - targets) ** 2).mean())
     return {"samples": int(inputs.shape[0]), "first_error": first, "last_error": last}
