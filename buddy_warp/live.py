@@ -19,7 +19,9 @@ from __future__ import annotations
 import contextlib
 import errno
 import io
+import signal
 import socket
+import threading
 import time
 
 import numpy as np
@@ -160,6 +162,26 @@ def _draw(
     viewer.end_frame()
 
 
+@contextlib.contextmanager
+def ctrl_c_between_steps():
+    """Within: Ctrl-C sets the yielded event instead of raising, and a KeyboardInterrupt is raised on
+    leaving (unless another exception leaves first). Ctrl-C raised at an arbitrary point of the loop
+    can land in a finaliser (a Warp array's ``__del__``), where Python prints it and drops it, and
+    the loop would play on; the loop checks the event between steps instead. Off the main thread,
+    where no signal handler can be set, the event stays clear and Ctrl-C raises as usual."""
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = signal.signal(signal.SIGINT, lambda *_: stop.set())
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if stop.is_set():
+        raise KeyboardInterrupt
+
+
 def play(
     env: InteractionEnv,
     controller: Controller,
@@ -174,20 +196,23 @@ def play(
     until the env ends it: at the clip's last frame (the env's episodes must be long enough) or at a
     fall. Every step is shown but the ending one (the env has reset the world by then), when its
     simulated time is due (``realtime``; a late step is not made up for) or at once. While the
-    viewer is paused no step is taken. Returns the number of episodes finished."""
+    viewer is paused no step is taken. Ctrl-C ends the step under way and its frame, then raises
+    KeyboardInterrupt. Returns the number of episodes finished."""
     check_episodes(episodes)
     act, step = controller
     vertex_body, vertex_offset = vertex_table(env.world)
     aim_camera(viewer, env.eig)
     viewer.set_model(env.model)
     finished = 0
-    with torch.no_grad():
-        while viewer.is_running() and (episodes is None or finished < episodes):
+    with torch.no_grad(), ctrl_c_between_steps() as stop:
+        while not stop.is_set() and viewer.is_running() and (episodes is None or finished < episodes):
             obs = env.reset_to(0, joint_q=reset_joint_q, noise=False)
             _draw(viewer, env, vertex_body, vertex_offset, 0, 0.0)
             due = time.perf_counter()
             s = 0
             while viewer.is_running():
+                if stop.is_set():
+                    return finished
                 if not viewer.should_step():
                     time.sleep(PAUSED_POLL_S)
                     due = time.perf_counter()

@@ -147,6 +147,36 @@ def test_one_episode_plays_the_whole_clip_from_its_first_frame(tiny_run):
         assert shown["graph/edges"][0].shape == (3, 3)
 
 
+class CtrlCViewer(RecordingViewer):
+    """A viewer that Ctrl-Cs its own process from inside the state logging of frame ``at``."""
+
+    def __init__(self, at: int) -> None:
+        super().__init__()
+        self.at, self.ended = at, 0
+
+    def log_state(self, state) -> None:
+        super().log_state(state)
+        if len(self.times) == self.at:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    def end_frame(self) -> None:
+        super().end_frame()
+        self.ended += 1
+
+
+def test_ctrl_c_ends_the_frame_under_way_then_interrupts(tiny_run):
+    from buddy_warp.live import play, policy_live
+    from buddy_warp.pipeline import RunFolder
+
+    env, controller, start = policy_live(RunFolder(tiny_run))
+    viewer = CtrlCViewer(at=3)
+    handler = signal.getsignal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        play(env, controller, viewer, episodes=None, reset_joint_q=start, realtime=False)
+    assert len(viewer.times) == viewer.ended == 3  # frame 3 was finished, no step came after it
+    assert signal.getsignal(signal.SIGINT) is handler
+
+
 def run_cli_in_process(capsys, argv: list[str]) -> tuple[int, str]:
     from train.play import main
 
