@@ -19,6 +19,8 @@ the device: they must lie inside the arrays they index.
 
 from __future__ import annotations
 
+import functools
+
 import warp as wp
 
 from kernels.array_interop import (
@@ -55,29 +57,42 @@ def full_graph_kernel(
             features[b, e, c + 3] = 0.5 * (pa[c] + pb[c])
 
 
-@wp.kernel
-def full_graph_element_kernel(
-    pos_a: wp.array2d(dtype=wp.vec3),  # [B, Na]
-    pos_b: wp.array2d(dtype=wp.vec3),  # [B, Nb]
-    features: wp.array3d(dtype=wp.float32),  # [B, Na*Nb, 6]
-):
-    # one thread per output float, flat index t = (b * Na*Nb + e) * 6 + c, of a one-dimensional
-    # launch: neighbouring GPU threads write neighbouring addresses, so the writes, nearly all of the
-    # traffic, coalesce; the 32-bit thread index decodes with 32-bit divisions, the first by a constant
-    t = wp.tid()
-    nb = pos_b.shape[1]
-    edges = pos_a.shape[1] * nb
-    f = t // 6
-    c = t - 6 * f
-    b = f // edges
-    e = f - b * edges
-    i = e // nb
-    pa = pos_a[b, i]
-    pb = pos_b[b, e - i * nb]
-    if c < 3:
-        features[b, e, c] = pb[c] - pa[c]
-    else:
-        features[b, e, c] = 0.5 * (pa[c - 3] + pb[c - 3])
+@functools.cache
+def full_graph_element_kernel(na: int, nb: int) -> wp.Kernel:
+    """The full graph's kernel of one thread per output float for characters of ``na`` and ``nb``
+    vertices, one kernel (and module) per pair of sizes."""
+    edges = na * nb
+
+    # flat index t = (b * Na*Nb + e) * 6 + c of a one-dimensional launch: neighbouring GPU threads
+    # write neighbouring addresses, so the writes, nearly all of the traffic, coalesce; the sizes
+    # are compile-time constants, so the index decodes with multiplications rather than divisions,
+    # and each thread reads only the two floats it combines
+    @wp.kernel(module="unique", enable_backward=False)
+    def kernel(
+        pos_a: wp.array3d(dtype=wp.float32),  # [B, Na, 3]
+        pos_b: wp.array3d(dtype=wp.float32),  # [B, Nb, 3]
+        features: wp.array3d(dtype=wp.float32),  # [B, Na*Nb, 6]
+    ):
+        t = wp.tid()
+        f = t // 6
+        c = t - 6 * f
+        b = f // edges
+        e = f - b * edges
+        i = e // nb
+        j = e - i * nb
+        if c < 3:
+            features[b, e, c] = pos_b[b, j, c] - pos_a[b, i, c]
+        else:
+            features[b, e, c] = 0.5 * (pos_a[b, i, c - 3] + pos_b[b, j, c - 3])
+
+    return kernel
+
+
+def _components(points: wp.array) -> wp.array:
+    """A float32 [B, N, 3] view of the wp.vec3 [B, N] array ``points`` (which it keeps referenced)."""
+    view = wp.array(ptr=points.ptr, dtype=wp.float32, shape=(*points.shape, 3), strides=(*points.strides, 4), device=points.device)
+    view._points_source = points
+    return view
 
 
 @wp.kernel
@@ -166,7 +181,7 @@ def full_graph_features(pos_a: ArrayLike, pos_b: ArrayLike, out: ArrayLike | Non
     overwritten and returned. Positions may also be Warp arrays of wp.vec3 [B, N]. `layout`: the
     threads the kernel runs, one of `LAYOUTS`: "edge", one per edge (the default on CUDA);
     "vertex", one per vertex of a looping over b (the default on the CPU, where the loop stays in
-    registers); "element", one per output value. bench.kernels compares them.
+    registers); "element", one per output value (one kernel per Na, Nb). bench.kernels compares them.
     """
     if layout is not None and layout not in LAYOUTS:
         raise ValueError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
@@ -181,9 +196,11 @@ def full_graph_features(pos_a: ArrayLike, pos_b: ArrayLike, out: ArrayLike | Non
     if layout == "edge":
         dim, kernel = worlds * na * nb, full_graph_edge_kernel
     elif layout == "element":
-        dim, kernel = worlds * na * nb * FEATURE_DIM, full_graph_element_kernel
+        dim = worlds * na * nb * FEATURE_DIM
         if dim >= 2**31:
             raise ValueError(f"layout 'element' indexes its {dim} output values with 32-bit threads: use 'edge'")
+        wp.launch(full_graph_element_kernel(na, nb), dim=dim, inputs=[_components(a), _components(b)], outputs=[features], device=device)
+        return returned(features, out, torch_out)
     else:
         dim, kernel = (worlds, na), full_graph_kernel
     wp.launch(kernel, dim=dim, inputs=[a, b], outputs=[features], device=device)

@@ -42,6 +42,19 @@ def test_full_graph_features_match_the_float64_reference_and_fill_every_element(
     ref.assert_close(got.numpy(), ref.full_graph(pos_a, pos_b))
 
 
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_full_graph_features_read_strided_warp_points(layout):
+    # every other vertex of a wider Warp array: the kernels index the points through their strides
+    rng = np.random.default_rng(5)
+    wide_a = rng.normal(size=(3, 10, 3)).astype(np.float32)
+    wide_b = rng.normal(size=(3, 8, 3)).astype(np.float32)
+    pos_a = wp.array(wide_a, dtype=wp.vec3, device=DEVICE)[:, ::2]
+    pos_b = wp.array(wide_b, dtype=wp.vec3, device=DEVICE)[:, 1::2]
+    assert not pos_a.is_contiguous
+    got = full_graph_features(pos_a, pos_b, layout=layout)
+    ref.assert_close(got.numpy(), ref.full_graph(wide_a[:, ::2], wide_b[:, 1::2]))
+
+
 def test_full_graph_edge_e_joins_vertex_e_div_nb_of_a_to_vertex_e_mod_nb_of_b():
     pos_a = torch.tensor([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]])
     pos_b = torch.tensor([[[0.0, 2.0, 0.0], [0.0, 0.0, 4.0], [0.0, 6.0, 0.0]]])
