@@ -328,14 +328,14 @@ def test_pretrain_writes_a_low_level_that_fits_the_transfer_hierarchy(tmp_path, 
 
 
 @pytest.mark.parametrize("agent", ["go2ar", "humanoid", "child"])
-def test_the_shipped_low_level_is_today_s_body_s_and_the_humans_are_a_transfer_s_default(agent, tmp_path, monkeypatch):
+def test_every_shipped_low_level_is_today_s_body_s_and_a_transfer_s_default(agent, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # no low level of the user's own
     path = pipeline.shipped_pretrained_path(agent)
     state = torch.load(path, weights_only=False)
     assert state["agent"] == agent and state["body_key"] == get_embodiment(agent).content_key
-    # the go2ar's ships for --pretrained FILE alone: transfers from it do not pay yet (docs/results.md)
-    assert state["default"] == (agent != "go2ar")
-    assert pipeline.default_pretrained_path(agent) == (path if state["default"] else pipeline.own_pretrained_path(agent))
+    # each ships as the default: the go2ar's since it measured to pay on circling (docs/results.md)
+    assert state["default"]
+    assert pipeline.default_pretrained_path(agent) == path
     clip = scenes.generate("handshake", 0)
     config = EnvConfig(gait_generator=state["gait_generator"])
     env = pipeline.make_env((agent, agent), pipeline.placeholder_graph(clip), 2, "cpu", 0, config, physics_threads=1)
