@@ -193,17 +193,17 @@ def full_graph_features(pos_a: ArrayLike, pos_b: ArrayLike, out: ArrayLike | Non
     worlds, na, nb = a.shape[0], a.shape[1], b.shape[1]
     features = output_array(out, (worlds, na * nb, FEATURE_DIM), device, "out")
     layout = layout or ("edge" if device.is_cuda else "vertex")
+    inputs = [a, b]
     if layout == "edge":
         dim, kernel = worlds * na * nb, full_graph_edge_kernel
     elif layout == "element":
         dim = worlds * na * nb * FEATURE_DIM
         if dim >= 2**31:
             raise ValueError(f"layout 'element' indexes its {dim} output values with 32-bit threads: use 'edge'")
-        wp.launch(full_graph_element_kernel(na, nb), dim=dim, inputs=[_components(a), _components(b)], outputs=[features], device=device)
-        return returned(features, out, torch_out)
+        kernel, inputs = full_graph_element_kernel(na, nb), [_components(a), _components(b)]
     else:
         dim, kernel = (worlds, na), full_graph_kernel
-    wp.launch(kernel, dim=dim, inputs=[a, b], outputs=[features], device=device)
+    wp.launch(kernel, dim=dim, inputs=inputs, outputs=[features], device=device)
     return returned(features, out, torch_out)
 
 
