@@ -497,6 +497,27 @@ def resumed_run(folder: RunFolder, scene: str, agents: tuple[str, str]) -> dict[
     return info
 
 
+#: A transfer's default budget on the CPU, in PPO iterations (8.6 M policy steps at the default 512
+#: worlds): a budget of experience, not of minutes, because the same 2-core machine class trains at
+#: half the speed on some days, and a minutes budget then halves what the policy learns.
+DEFAULT_CPU_ITERATIONS = 700
+#: On CUDA, where a minute is tens of millions of steps, the default is minutes: the whole command
+#: (build, training, evaluation, exports) aims at DEFAULT_TOTAL_MINUTES, training gets what is left.
+DEFAULT_TOTAL_MINUTES = 20.0
+EVALUATION_RESERVE_MINUTES = 3.0
+MIN_DEFAULT_TRAINING_MINUTES = 4.0
+
+
+def default_budget(device: str, minutes_spent: float) -> tuple[int | None, float | None]:
+    """(iterations, minutes) of a transfer given no budget, ``minutes_spent`` already on building it:
+    ``DEFAULT_CPU_ITERATIONS`` on the CPU; on CUDA, what is left of ``DEFAULT_TOTAL_MINUTES`` after the
+    build and the evaluation's reserve (at least ``MIN_DEFAULT_TRAINING_MINUTES``), agreed by every rank."""
+    if not device.startswith("cuda"):
+        return DEFAULT_CPU_ITERATIONS, None
+    left = DEFAULT_TOTAL_MINUTES - EVALUATION_RESERVE_MINUTES - minutes_spent
+    return None, agreed_minutes(max(MIN_DEFAULT_TRAINING_MINUTES, left), device)
+
+
 def agreed_minutes(minutes: float, device: str) -> float:
     """``minutes`` rounded, and rank 0's value on every rank (all must stop at the same iteration)."""
     minutes = round(minutes, 2)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from buddy_warp import pipeline
 from buddy_warp.embodiments import get_embodiment
 from buddy_warp.env import EnvConfig
 from buddy_warp.errors import BuddyError
@@ -273,6 +274,14 @@ def test_transfer_cli_bad_input_is_one_line_and_exit_2(argv, capsys, tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+def test_the_default_budget_is_iterations_on_the_cpu_and_the_minutes_left_on_cuda():
+    assert pipeline.default_budget("cpu", 1.5) == (pipeline.DEFAULT_CPU_ITERATIONS, None)
+    left = pipeline.DEFAULT_TOTAL_MINUTES - pipeline.EVALUATION_RESERVE_MINUTES - 1.5
+    assert pipeline.default_budget("cuda", 1.5) == (None, left)
+    # a build that took longer than the whole budget still trains the minimum
+    assert pipeline.default_budget("cuda:0", 60.0) == (None, pipeline.MIN_DEFAULT_TRAINING_MINUTES)
+
+
 def test_tiny_transfer_run_through_the_real_env_resumes_and_evaluates(tmp_path, monkeypatch):
     """Once, small: 2 worlds, 1 + 1 iterations of the CLI (the second by --resume), then the evaluation.
     The graph is the placeholder graph so the test does not train the embedding."""
@@ -283,11 +292,14 @@ def test_tiny_transfer_run_through_the_real_env_resumes_and_evaluates(tmp_path, 
     from buddy_warp.pipeline import placeholder_graph
 
     monkeypatch.setattr(transfer, "graph_for_clip", lambda clip, **kwargs: (placeholder_graph(clip), "placeholder"))
+    # no budget given: the CPU's default, a number of iterations (made 1 here)
+    monkeypatch.setattr(pipeline, "DEFAULT_CPU_ITERATIONS", 1)
     out = tmp_path / "run"
     common = ["--scene", "circling", "--worlds", "2", "--out", str(out), "--no-eval", "--no-progress"]
-    transfer.main([*common, "--iterations", "1"])
+    transfer.main(common)
     first = torch.load(out / "checkpoint.pt", weights_only=False)
     assert first["iteration"] == 1 and first["run"]["agents"] == ["stretch", "stretch"]
+    assert json.loads((out / "run.json").read_text())["budget"] == {"iterations": 1, "minutes": None}
     transfer.main([*common, "--iterations", "2", "--resume"])
     second = torch.load(out / "checkpoint.pt", weights_only=False)
     assert second["iteration"] == 2 and [r["iteration"] for r in second["history"]] == [1, 2]

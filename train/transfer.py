@@ -42,11 +42,6 @@ from buddy_warp.rl.runner import rank, world_size
 from buddy_warp.rl.shaping import ShapedInteractionReward
 from scenes.demo import DEMO_AGENTS, add_demo_arguments, demo_from_args, demo_report
 
-# Without --minutes/--iterations the whole command (env build, training, evaluation, exports) aims
-# to finish in DEFAULT_TOTAL_MINUTES; training gets what the rest leaves.
-DEFAULT_TOTAL_MINUTES = 20.0
-EVALUATION_RESERVE_MINUTES = 3.0
-MIN_DEFAULT_TRAINING_MINUTES = 4.0
 EIG_EDGES = 4
 DEFAULT_SHAPING = 0.1
 
@@ -61,10 +56,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--worlds", type=int, default=None, help="parallel worlds per process (default "
                    f"{pipeline.DEFAULT_WORLDS['cpu']} on the CPU, {pipeline.DEFAULT_WORLDS['cuda']} on CUDA)")
     budget = p.add_mutually_exclusive_group()
-    budget.add_argument("--minutes", type=float, default=None, help="training minutes (default: what is left of "
-                        f"{DEFAULT_TOTAL_MINUTES:g} min for the whole command after building, at least "
-                        f"{MIN_DEFAULT_TRAINING_MINUTES:g})")
-    budget.add_argument("--iterations", type=int, default=None, help="PPO iterations instead of minutes")
+    budget.add_argument("--minutes", type=float, default=None, help="training minutes (default on CUDA: what is left of "
+                        f"{pipeline.DEFAULT_TOTAL_MINUTES:g} min for the whole command after building, at least "
+                        f"{pipeline.MIN_DEFAULT_TRAINING_MINUTES:g})")
+    budget.add_argument("--iterations", type=int, default=None, help="PPO iterations instead of minutes (default on the "
+                        f"CPU: {pipeline.DEFAULT_CPU_ITERATIONS})")
     p.add_argument("--out", default=None, help="run folder (default runs/<scene>-<A>-<B>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
@@ -169,10 +165,7 @@ def main(argv: list[str] | None = None) -> None:
         # a resumed run without a new budget finishes the budget it was started with
         iterations, minutes = previous["budget"].get("iterations"), previous["budget"].get("minutes")
     if iterations is None and minutes is None:
-        minutes = pipeline.agreed_minutes(
-            max(MIN_DEFAULT_TRAINING_MINUTES, DEFAULT_TOTAL_MINUTES - EVALUATION_RESERVE_MINUTES - (time.monotonic() - started) / 60.0),
-            device,
-        )
+        iterations, minutes = pipeline.default_budget(device, (time.monotonic() - started) / 60.0)
     info = pipeline.run_info(
         scene, agents, eig_origin, env_config, policy_config, PPOConfig(),
         worlds_per_process=args.worlds, processes=world_size(), seed=args.seed, device=args.device,
