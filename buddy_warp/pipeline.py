@@ -498,8 +498,8 @@ def resumed_run(folder: RunFolder, scene: str, agents: tuple[str, str]) -> dict[
 
 
 #: A transfer's default budget on the CPU, in PPO iterations (8.6 M policy steps at the default 512
-#: worlds): a budget of experience, not of minutes, because the same 2-core machine class trains at
-#: half the speed on some days, and a minutes budget then halves what the policy learns.
+#: worlds): a budget of experience, not of minutes, so that what the main job learns does not depend
+#: on how fast the machine runs that day (the same 2-core machine class varies about twofold).
 DEFAULT_CPU_ITERATIONS = 700
 #: On CUDA, where a minute is tens of millions of steps, the default is minutes: the whole command
 #: (build, training, evaluation, exports) aims at DEFAULT_TOTAL_MINUTES, training gets what is left.
