@@ -24,7 +24,8 @@ from buddy_warp.clip import InteractionClip
 from buddy_warp.embodiments import ROOT_COORDS, Embodiment
 from buddy_warp.env import InteractionEnv, Obs
 from buddy_warp.errors import BuddyError
-from buddy_warp.retarget import ik_retarget
+from buddy_warp.quat import yaw_of
+from buddy_warp.retarget import fill_wheel_angles, ik_retarget, separate_pair
 
 #: (act(obs) -> per-agent commands, step(commands) -> env.step's (obs, reward, done, info))
 Controller = tuple[Callable[[Obs], list[torch.Tensor]], Callable[[list[torch.Tensor]], tuple]]
@@ -32,8 +33,18 @@ Controller = tuple[Callable[[Obs], list[torch.Tensor]], Callable[[list[torch.Ten
 
 def ik_trajectories(clip: InteractionClip, embodiments: Sequence[Embodiment]) -> list[np.ndarray]:
     """Agent a's joint coordinates following person a of ``clip``: float32 [T, coords_a] each, free
-    root first, at the clip's frames (``buddy_warp.retarget.ik_retarget``)."""
-    return [np.asarray(ik_retarget(clip, person, embodiments[person]), dtype=np.float32) for person in range(2)]
+    root first, at the clip's frames (``buddy_warp.retarget.ik_retarget``), the two roots moved apart
+    in the frames where the bodies would stand inside each other (``retarget.separate_pair``, as the
+    environment's resets do)."""
+    q = [torch.tensor(np.asarray(ik_retarget(clip, person, embodiments[person]), dtype=np.float64)) for person in range(2)]
+    xy = separate_pair(torch.stack([t[:, 0:2] for t in q], 1), torch.stack([yaw_of(t[:, 3:7]) for t in q], 1),
+                       tuple(torch.as_tensor(e.neutral.footprint) for e in embodiments))
+    out = []
+    for a, t in enumerate(q):
+        t[:, 0:2] = xy[:, a]
+        out.append(t.numpy())
+        fill_wheel_angles(out[-1], embodiments[a])
+    return [t.astype(np.float32) for t in out]
 
 
 def _trajectory_tensors(env: InteractionEnv, trajectories: Sequence) -> list[torch.Tensor]:

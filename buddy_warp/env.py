@@ -7,8 +7,10 @@ interaction-consistency reward of ``kernels.rewards`` computed on ``state.body_q
 correspondence, plus the root-height, tilt and torque regularisers.
 
 Episodes: each world starts at a random frame of the demonstration, both agents placed where their
-demonstrator's pelvis is (xy), facing the demonstrator's heading (``buddy_warp.quat.person_heading``),
-in their neutral pose plus noise. An episode ends by termination (an agent's root below its fall height, or a non-finite value in the
+demonstrator's pelvis is (xy, scaled to the body's size), facing the demonstrator's heading
+(``buddy_warp.quat.person_heading``), in their neutral pose plus noise; two bodies that would start
+inside each other are moved apart along the line between them (``retarget.separate_pair``). An
+episode ends by termination (an agent's root below its fall height, or a non-finite value in the
 world's state: that world is reset, never an exception) or by time-out (``episode_seconds`` or the
 rest of the clip, whichever is shorter; by default the rest of the clip). Done worlds are reset inside ``step``; the observation
 returned is the first of the new episode.
@@ -67,7 +69,7 @@ from buddy_warp.errors import BuddyError
 from buddy_warp.gait import GAIT_COLUMNS, PHASE_DIM, GaitGenerator
 from buddy_warp.mujoco_c import PHYSICS
 from buddy_warp.quat import person_heading, quat_rotate, yaw_of, yaw_rotate
-from buddy_warp.retarget import body_scale, human_morphology_length
+from buddy_warp.retarget import body_scale, human_morphology_length, separate_pair, standing_distance
 from buddy_warp.skeleton import JOINT_INDEX, NUM_JOINTS
 from buddy_warp.solver_buffers import BufferMonitor
 from buddy_warp.world import AgentSlot, PairWorld, build_world_batch, check_solver_options
@@ -401,9 +403,27 @@ class InteractionEnv:
             raise BuddyError(f"{self.eig.clip.source}: the demonstrators' morphology length is not positive ({human_lengths})")
         self.L_ref = torch.full((self.num_worlds,), human_length, device=self.device)
         # resets place agent a at its demonstrator's pelvis scaled by L_a / L_human_a about the
-        # world origin (as the IK baseline does), so a smaller body starts at the normalised spacing
+        # world origin (as the IK baseline does), so a smaller body starts at the normalised spacing,
+        # unless the two footprints would overlap there
         self.align_scale = tuple(body_scale(e, positions[:, a]) for a, e in enumerate(self.embodiments))
+        self._footprints = tuple(self._tensor(e.neutral.footprint) for e in self.embodiments)
+        self.root_edge_stretch = self._stretch_root_edge(human_length)
         self._future = self._tensor(self.future_frames, torch.int64)
+
+    def _stretch_root_edge(self, human_length: float) -> torch.Tensor:
+        """Lengthen the reference root edge, in place in ``ref_features``, where it is shorter than the
+        pair can stand (``retarget.standing_distance`` along it, the agents facing their
+        demonstrators' headings, in normalised units): a reward for a spacing the bodies cannot reach
+        pays nothing for every other edge (its d_l is summed with theirs). The edge keeps its
+        direction, height and midpoint. Returns the factor applied to its xy per frame [T] (1: as
+        demonstrated)."""
+        root_xy = self.ref_features[:, 0, :2]
+        length = torch.linalg.vector_norm(root_xy, dim=-1).clamp_min(1e-6)
+        closest = standing_distance(root_xy / length[:, None], self.ref_heading, self._footprints)  # [T] m
+        L_sim = 0.5 * sum(float(e.morphology_length) for e in self.embodiments)
+        stretch = (closest * (human_length / L_sim) / length).clamp_min(1.0)
+        self.ref_features[:, 0, :2] *= stretch[:, None]
+        return stretch
 
     def _vertex_table(self) -> tuple[np.ndarray, np.ndarray]:
         """Global body [W, 2, 22] and local offset [W, 2, 22, 3] of every SMPL graph vertex of each agent."""
@@ -569,6 +589,13 @@ class InteractionEnv:
 
         body_q, body_qd, q, qd = self._views["state_0"]
         noise_scale = self.reset_noise if noise else ResetNoise(0.0, 0.0, 0.0)
+        if joint_q is None:
+            # each agent at its demonstrator's scaled pelvis and heading, the two then moved apart
+            # where their bodies would start inside each other
+            xy = torch.stack([self.ref_positions[start, a, JOINT_INDEX["pelvis"], :2] * self.align_scale[a]
+                              + self._uniform(1 + 3 * a, noise_scale.xy) for a in range(2)], 1)  # [W, 2, 2]
+            yaw = torch.stack([self.ref_heading[start, a] + self._uniform(2 + 3 * a, noise_scale.yaw)[:, 0] for a in range(2)], 1)
+            xy = separate_pair(xy, yaw, self._footprints)
         for a, slot in enumerate(self.slots):
             p = self._per_agent[a]
             c0, c1 = slot.coord_offset, slot.coord_offset + slot.coord_count
@@ -576,11 +603,8 @@ class InteractionEnv:
                 new_q = joint_q[a].to(self.device, torch.float32).expand(W, -1).clone()
             else:
                 new_q = p["neutral_q"].expand(W, -1).clone()
-                pelvis = self.ref_positions[start, a, JOINT_INDEX["pelvis"]]  # [W, 3]
-                part = 1 + 3 * a
-                yaw = self.ref_heading[start, a] + self._uniform(part + 1, noise_scale.yaw)[:, 0]
-                new_q[:, 0:2] = pelvis[:, :2] * self.align_scale[a] + self._uniform(part, noise_scale.xy)
-                new_q[:, 3:7] = yaw_rotate(new_q[:, 3:7], yaw)
+                new_q[:, 0:2] = xy[:, a]
+                new_q[:, 3:7] = yaw_rotate(new_q[:, 3:7], yaw[:, a])
             if noise_scale.joint > 0:
                 jitter = self._uniform(3 + 3 * a, noise_scale.joint) * p["position"]
                 new_q[:, ROOT_COORDS:] = torch.clamp(new_q[:, ROOT_COORDS:] + jitter, p["lower"], p["upper"])

@@ -12,6 +12,8 @@ then every frame from the key frames' interpolation, so a clip costs a few batch
 Stretch's root stays planar (a penalty on its height and tilt, then projected to x, y, heading) and
 its wheel angles are derived from the base motion (rolling without slip), so a player can drive
 the wheels to follow it as best it can. The result is kinematic; the simulator tracks it.
+``separate_pair`` moves two retargeted roots apart where the scaled spacing would put the bodies
+inside each other (the IK baseline and the environment's resets both use it).
 How it measures against a finite-difference solver of the project's own: ``docs/retarget.md``.
 """
 
@@ -23,6 +25,7 @@ from dataclasses import dataclass
 import newton
 import newton.ik
 import numpy as np
+import torch
 import warp as wp
 
 from buddy_warp import skeleton
@@ -43,6 +46,45 @@ _PLANAR_WEIGHT = 30.0  # per m of base height and per unit of tilt: a wheeled ba
 def body_scale(embodiment: Embodiment, positions: np.ndarray) -> float:
     """L_body / L_human: the factor that maps a demonstrator's positions [T, 22, 3] to the body's size."""
     return embodiment.morphology_length / human_morphology_length(positions)
+
+
+#: Gap (m) that ``separate_pair`` leaves between two bodies' footprints.
+CLEARANCE = 0.03
+
+
+def standing_distance(
+    u: torch.Tensor, yaw: torch.Tensor, footprints: tuple[torch.Tensor, torch.Tensor], clearance: float = CLEARANCE
+) -> torch.Tensor:
+    """The closest two agents' roots can stand along the unit direction ``u`` [..., 2] (from agent 0
+    to agent 1) with ``clearance`` between their footprints (``NeutralPose.footprint``, [P, 2] each,
+    in the root's heading frame), the roots facing ``yaw`` [..., 2]: how far agent 0's footprint
+    reaches along ``u`` plus how far agent 1's reaches back. [...]"""
+
+    def reach(a: int, direction: torch.Tensor) -> torch.Tensor:
+        c, s = torch.cos(yaw[..., a]), torch.sin(yaw[..., a])
+        local = torch.stack([c * direction[..., 0] + s * direction[..., 1], -s * direction[..., 0] + c * direction[..., 1]], -1)
+        return (local @ footprints[a].to(local).T).amax(-1)
+
+    return reach(0, u) + reach(1, -u) + clearance
+
+
+def separate_pair(
+    xy: torch.Tensor, yaw: torch.Tensor, footprints: tuple[torch.Tensor, torch.Tensor], clearance: float = CLEARANCE
+) -> torch.Tensor:
+    """Root positions of two agents moved apart, each half the way, along the line between them,
+    until they are ``standing_distance`` apart along it.
+
+    Scaling two demonstrators' spacing by a body's L places a body longer than it is tall inside its
+    partner (two go2ar face to face stand 0.2-0.5 m apart, for bodies 0.7 m long): the simulation
+    would start them interpenetrating. ``xy`` [..., 2, 2] (agent, x y), ``yaw`` [..., 2]: the roots'
+    headings. Pairs already that far apart are returned unchanged. Coincident roots separate along
+    agent 0's heading."""
+    d = xy[..., 1, :] - xy[..., 0, :]
+    dist = torch.linalg.vector_norm(d, dim=-1)
+    forward = torch.stack([torch.cos(yaw[..., 0]), torch.sin(yaw[..., 0])], -1)
+    u = torch.where((dist > 1e-6)[..., None], d / dist.clamp_min(1e-6)[..., None], forward)
+    push = (standing_distance(u, yaw, footprints, clearance) - dist).clamp_min(0.0)
+    return xy + torch.stack([-0.5 * push[..., None] * u, 0.5 * push[..., None] * u], -2)
 
 
 def human_morphology_length(positions: np.ndarray) -> float:
@@ -349,12 +391,15 @@ def ik_retarget(
     if _planar(embodiment):
         q[:, 2] = embodiment.neutral_root_height
         q[:, 3:7] = yaw_quat(yaw_of(q[:, 3:7]))
-        _fill_wheel_angles(q, embodiment)
+        fill_wheel_angles(q, embodiment)
     return q.astype(np.float32)
 
 
-def _fill_wheel_angles(joint_q: np.ndarray, embodiment: Embodiment) -> None:
-    """Wheel coordinates of a planar base trajectory, rolling without slip (in place). joint_q [T, coords]."""
+def fill_wheel_angles(joint_q: np.ndarray, embodiment: Embodiment) -> None:
+    """Wheel coordinates of a wheeled base's trajectory, rolling without slip (in place; a body
+    without wheels is left as it is). joint_q [T, coords]."""
+    if not _planar(embodiment):
+        return
     names = [j.name for j in embodiment.actuated_joints]
     left, right = ROOT_COORDS + names.index("left_wheel"), ROOT_COORDS + names.index("right_wheel")
     radius, half_track = 0.0508, 0.17035  # wheel radius and half the wheel separation (assets/stretch.xml)

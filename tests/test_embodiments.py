@@ -475,3 +475,25 @@ def test_stretch_turns_in_place_at_the_commanded_rate():
     commanded = 2 * 0.0508 * WHEEL_SPEED / (2 * 0.17035)
     assert 0.9 * commanded < rate < 1.02 * commanded
     assert np.linalg.norm(xy[-1] - xy[0]) < 0.03
+
+
+def test_the_arms_are_the_limbs_below_the_hands_branch_point():
+    assert get_embodiment("go2ar").arm_bodies == {f"arm_link{i}" for i in range(1, 7)}
+    assert get_embodiment("stretch").arm_bodies == {"lift", "arm_1", "arm_2", "arm_3"}
+    assert get_embodiment("humanoid").arm_bodies == {f"{s}_{b}" for s in "lr" for b in ("collar", "shoulder", "elbow", "wrist")}
+
+
+@pytest.mark.parametrize("name", EMBODIMENT_NAMES)
+def test_the_footprint_holds_the_bodys_vertices_outside_its_arms(name):
+    """The footprint's outline covers every graph vertex not on an arm (their xy in the neutral pose),
+    and leaves the arms out: a go2ar's outline stops short of its gripper."""
+    e = get_embodiment(name)
+    footprint = e.neutral.footprint
+    root_xy = e.neutral.body_q[e.body_index(e.root_body), :2]
+    low, high = footprint.min(0) - 1e-9, footprint.max(0) + 1e-9
+    for v in e.vertices:
+        xy = e.neutral.vertex_positions[v.name][:2] - root_xy
+        if v.body not in e.arm_bodies:
+            assert np.all(xy >= low) and np.all(xy <= high), (name, v.name, xy, low, high)
+    if name == "go2ar":
+        assert e.neutral.vertex_positions["gripper"][0] - root_xy[0] > high[0] + 0.1

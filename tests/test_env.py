@@ -20,7 +20,7 @@ from buddy_warp.eig import EmbeddedGraph
 from buddy_warp.embodiments import correspond
 from buddy_warp.env import EnvConfig, InteractionEnv, RegulariserWeights, ResetNoise
 from buddy_warp.errors import BuddyError
-from buddy_warp.retarget import human_morphology_length
+from buddy_warp.retarget import CLEARANCE, human_morphology_length
 from kernels.rewards import RewardWeights
 
 WORLDS = 4
@@ -112,6 +112,40 @@ def test_reset_scales_a_smaller_body_to_the_normalised_spacing(mixed_env):
         root = mixed_env.body_q[:, slot.root_body, :2].numpy()
         assert np.all(np.linalg.norm(root - pelvis, axis=1) < 0.05), (a, root, pelvis)
     assert mixed_env.align_scale[1] < 0.8  # the Stretch (L 0.695 m) stands nearer the origin
+
+
+def test_a_go2ar_pair_starts_apart_where_the_scaled_spacing_would_put_it_inside_itself():
+    """The facing adults stand 1.2 m apart: scaled to the go2ar's L, 0.36 m, for bodies whose trunks
+    reach 0.34 m ahead of their roots. The reset parts them to their footprints plus the clearance,
+    and the pair then stands still instead of being thrown apart by the overlap."""
+    pair = InteractionEnv(("go2ar", "go2ar"), facing_pair_graph(), 2, "cpu", seed=0, config=SHORT)
+    pair.reset_to(0)
+    roots = [pair.body_q[:, s.root_body, :2].numpy().astype(np.float64) for s in pair.slots]
+    front = pair.embodiments[0].neutral.footprint[:, 0].max()
+    spacing = np.linalg.norm(roots[1] - roots[0], axis=-1)
+    np.testing.assert_allclose(spacing, 2 * front + CLEARANCE, atol=2e-3)
+    middle = 0.5 * (roots[0] + roots[1])
+    scaled_middle = 0.5 * 1.2 * np.array([pair.align_scale[1], 0.0])  # the scaled pelvises' midpoint
+    np.testing.assert_allclose(middle, np.broadcast_to(scaled_middle, middle.shape), atol=2e-3)
+    for _ in range(10):
+        pair.step(zero_actions(pair))
+    speed = [pair.joint_qd[:, s.dof_offset : s.dof_offset + 2].norm(dim=-1) for s in pair.slots]  # root planar velocity
+    assert float(torch.stack(speed).max()) < 0.5, speed
+    # the reward's root edge asks for that spacing, in normalised units, not for the unreachable one;
+    # its other features and every other edge stay as demonstrated
+    L_ref, L_sim = float(pair.L_ref[0]), float(pair.L_sim[0])
+    ref = pair.ref_features.numpy()
+    np.testing.assert_allclose(np.linalg.norm(ref[:, 0, :2], axis=-1) / L_ref, (2 * front + CLEARANCE) / L_sim, rtol=1e-5)
+    original = pair.eig.features
+    np.testing.assert_array_equal(ref[:, 0, 2:], original[:, 0, 2:])
+    np.testing.assert_array_equal(ref[:, 1:], original[:, 1:])
+    assert np.all(ref[:, 0, 0] * original[:, 0, 0] > 0) and np.allclose(ref[:, 0, 1], 0, atol=1e-6)
+
+
+def test_the_reference_root_edge_is_the_demonstrations_where_the_pair_can_stand_it(env, mixed_env):
+    for e in (env, mixed_env):
+        assert torch.all(e.root_edge_stretch == 1.0)
+        np.testing.assert_array_equal(e.ref_features.numpy(), e.eig.features)
 
 
 def test_root_vertex_stands_at_the_morphology_length_for_every_body():

@@ -486,3 +486,47 @@ def test_the_rest_latent_is_the_encoder_at_the_rest_command_and_the_high_level_i
     assert policy.obs_normalizers[0].count.item() == 20 * 64
     after = latent_errors()
     assert after[0] < 0.2 * before[0] and after[1] < 0.2 * before[1]
+
+
+class _DistancesEnv:
+    """Steps that report given graph distances and a reward of 0."""
+
+    def __init__(self, d_l, d_ed, d_cp):
+        from kernels.rewards import RewardWeights
+
+        self.reward_weights = RewardWeights()
+        self.info = {"d_l": torch.tensor(d_l), "d_ed": torch.tensor(d_ed), "d_cp": torch.tensor(d_cp)}
+
+    def step(self, actions):
+        return {}, torch.zeros(len(self.info["d_l"])), torch.zeros(len(self.info["d_l"]), dtype=torch.bool), self.info
+
+
+def test_the_shaping_is_linear_in_the_distances_down_to_its_floor():
+    from buddy_warp.rl.shaping import OFFSET, ShapedInteractionReward
+
+    d_l, d_ed, d_cp = [0.5, 3.0, 6.0, 20.0], [0.0, 0.1, 0.5, 1.0], [0.2, 2.0, 3.0, 5.0]
+    shaped = ShapedInteractionReward(_DistancesEnv(d_l, d_ed, d_cp), weight=0.1)
+    _, reward, _, _ = shaped.step([])
+    w = shaped.env.reward_weights
+    expected = [0.1 * max(0.0, OFFSET - (w.w_l * a + w.w_ed * b + w.w_cp * c)) for a, b, c in zip(d_l, d_ed, d_cp)]
+    np.testing.assert_allclose(reward.numpy(), expected, rtol=1e-6)
+    assert reward[-1] == 0 and (reward[:-1] > 0).all()
+
+
+def test_a_go2ar_pair_standing_still_gets_a_shaping_gradient():
+    """Two go2ar on the handshake's shipped graph, under the zero action: the shaping is above its
+    floor in almost every step, so it ranks their motions where r_ic is nearly flat."""
+    import scenes
+    from buddy_warp.embedding import graph_for_clip
+    from buddy_warp.rl.shaping import OFFSET
+
+    graph, _ = graph_for_clip(scenes.generate("handshake"), progress=False)
+    env = pipeline.make_env(("go2ar", "go2ar"), graph, 8, "cpu", seed=0)
+    env.reset()
+    zero = [torch.zeros(8, d) for d in env.action_dims]
+    w = env.reward_weights
+    log_main = []
+    for _ in range(30):
+        _, _, _, info = env.step(zero)
+        log_main.append(w.w_l * info["d_l"] + w.w_ed * info["d_ed"] + w.w_cp * info["d_cp"])
+    assert float((torch.stack(log_main) < OFFSET).float().mean()) > 0.9

@@ -128,7 +128,10 @@ class NeutralPose:
 
     ``body_q``: [bodies, 7] world transforms (position, quaternion xyzw); ``vertex_positions``:
     graph vertex name -> [3] world position; ``height``: top of the highest collision shape (m);
-    ``lowest``: bottom of the lowest one (m); ``mass``: total mass (kg).
+    ``lowest``: bottom of the lowest one (m); ``mass``: total mass (kg); ``footprint``: [P, 2]
+    points whose convex hull holds the outline seen from above of the collision shapes outside the
+    body's arms (``Embodiment.arm_bodies``: what it can swing out of a partner's way), relative to
+    the root's xy, in its heading frame (x forward).
     """
 
     body_q: np.ndarray
@@ -136,6 +139,7 @@ class NeutralPose:
     height: float
     lowest: float
     mass: float
+    footprint: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -286,6 +290,23 @@ class Embodiment:
         """MJCF body names in the order Newton adds them (body index within the agent)."""
         return body_order(self._compiled)
 
+    @functools.cached_property
+    def arm_bodies(self) -> frozenset[str]:
+        """The bodies of the limbs that carry a hand end effector: from the hand's body up to the
+        first body whose parent branches, and everything below that body."""
+        m = self._compiled
+        name = lambda i: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, i)  # noqa: E731
+        children = np.bincount(m.body_parentid[1:], minlength=m.nbody)
+        arms = set()
+        for effector in self.end_effectors:
+            if effector.role != "hand":
+                continue
+            top = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, self.vertex(effector.vertex).body)
+            while m.body_parentid[m.body_parentid[top]] != 0 and children[m.body_parentid[top]] == 1:
+                top = m.body_parentid[top]
+            arms.update(name(i) for i in range(1, m.nbody) if _descends(m.body_parentid, i, top))
+        return frozenset(arms)
+
     def body_index(self, body: str) -> int:
         """Index of a body within the agent (add ``layout.body_start`` for the builder index)."""
         try:
@@ -415,6 +436,36 @@ def _shape_extent_z(kind: int, scale: np.ndarray, xform: np.ndarray) -> tuple[fl
     return math.inf, -math.inf
 
 
+def _descends(parent: np.ndarray, body: int, ancestor: int) -> bool:
+    """Whether MuJoCo body ``body`` is ``ancestor`` or lies below it (``parent``: body_parentid)."""
+    while body > 0:
+        if body == ancestor:
+            return True
+        body = int(parent[body])
+    return False
+
+
+def _shape_outline_xy(kind: int, scale: np.ndarray, xform: np.ndarray) -> np.ndarray:
+    """Points [P, 2] whose convex hull holds one primitive shape's outline seen from above."""
+    import newton
+
+    p, q = xform[:3], xform[3:]
+    if kind == newton.GeoType.BOX:
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * scale[:3]
+        return (p + quat_rotate(np.broadcast_to(q, corners.shape[:-1] + (4,)), corners))[:, :2]
+    if kind == newton.GeoType.SPHERE:
+        centres, radius = p[None], scale[0]
+    elif kind in (newton.GeoType.CAPSULE, newton.GeoType.CYLINDER):
+        axis = quat_rotate(q, np.array([0.0, 0.0, scale[1]]))
+        centres, radius = np.stack([p + axis, p - axis]), scale[0]
+    else:
+        return np.zeros((0, 2))
+    # a circle of radius r lies inside the 16-gon whose vertices are r / cos(pi / 16) out
+    angle = np.arange(16) * (2 * math.pi / 16)
+    ring = np.stack([np.cos(angle), np.sin(angle)], -1) * (radius / math.cos(math.pi / 16))
+    return (centres[:, None, :2] + ring[None]).reshape(-1, 2)
+
+
 def _measure_neutral(embodiment: Embodiment) -> NeutralPose:
     import newton
     import warp as wp
@@ -431,14 +482,19 @@ def _measure_neutral(embodiment: Embodiment) -> NeutralPose:
     shape_type = model.shape_type.numpy()
     collide = (model.shape_flags.numpy() & int(newton.ShapeFlags.COLLIDE_SHAPES)) != 0
     low, high = math.inf, -math.inf
+    outline, root, arms = [], embodiment.body_index(embodiment.root_body), embodiment.arm_bodies
     for s in np.flatnonzero(collide):
         b = body_q[shape_body[s]]
         p = b[:3] + quat_rotate(b[3:], shape_xf[s, :3])
         q = np.array(wp.quat(*b[3:]) * wp.quat(*shape_xf[s, 3:]))
         lo, hi = _shape_extent_z(int(shape_type[s]), shape_scale[s], np.concatenate([p, q]))
         low, high = min(low, lo), max(high, hi)
+        if embodiment.body_names[shape_body[s]] not in arms:
+            outline.append(_shape_outline_xy(int(shape_type[s]), shape_scale[s], np.concatenate([p, q])))
     vertices = {}
     for v in embodiment.vertices:
         b = body_q[embodiment.body_index(v.body)]
         vertices[v.name] = b[:3] + quat_rotate(b[3:], np.array(v.offset))
-    return NeutralPose(body_q, vertices, float(high), float(low), float(model.body_mass.numpy().sum()))
+    # the neutral root is at the origin, unturned (``add_to_builder`` with no xform)
+    footprint = np.concatenate(outline) - body_q[root, :2]
+    return NeutralPose(body_q, vertices, float(high), float(low), float(model.body_mass.numpy().sum()), footprint)

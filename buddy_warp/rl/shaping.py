@@ -9,6 +9,9 @@ so it points the same way as r_ic; the logged and evaluated ``r_ic`` stays the e
 
 The term is offset and floored, ``weight * max(0, offset - log_main)``, so it never makes a step's
 reward negative: a negative per-step reward would teach a body that can fall to end its episodes.
+Where the floor holds, the term is flat again, so the offset (``OFFSET``) lies above what every
+showcase pair scores standing still: a go2ar's arm vertices stand far higher over its L than a
+person's do, so its pair starts far from the reference (docs/results.md).
 """
 
 from __future__ import annotations
@@ -17,11 +20,14 @@ from typing import Any
 
 import torch
 
+#: The shaping's offset: above the 90th percentile of log_main under each showcase pair's zero action.
+OFFSET = 20.0
+
 
 class ShapedInteractionReward:
     """Wraps an env with ``InteractionEnv``'s interface; everything but the reward passes through."""
 
-    def __init__(self, env: Any, weight: float = 0.1, offset: float = 10.0) -> None:
+    def __init__(self, env: Any, weight: float = 0.1, offset: float = OFFSET) -> None:
         self.env = env
         self.weight = weight
         self.offset = offset
