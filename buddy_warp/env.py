@@ -375,7 +375,6 @@ class InteractionEnv:
                     "upper": self._tensor([j.upper for j in joints]),
                     "height": emb.neutral_root_height,
                     "fall_height": float(emb.fall_height),
-                    "length": float(emb.morphology_length),
                 }
             )
         self._effort_limit = torch.cat([p["effort"] for p in self._per_agent])
@@ -402,26 +401,27 @@ class InteractionEnv:
         if not min(human_lengths) > 0:
             raise BuddyError(f"{self.eig.clip.source}: the demonstrators' morphology length is not positive ({human_lengths})")
         self.L_ref = torch.full((self.num_worlds,), human_length, device=self.device)
+        L_sim = 0.5 * sum(float(e.morphology_length) for e in self.embodiments)
+        self.L_sim = torch.full((self.num_worlds,), L_sim, device=self.device)
         # resets place agent a at its demonstrator's pelvis scaled by L_a / L_human_a about the
         # world origin (as the IK baseline does), so a smaller body starts at the normalised spacing,
         # unless the two footprints would overlap there
         self.align_scale = tuple(body_scale(e, positions[:, a]) for a, e in enumerate(self.embodiments))
         self._footprints = tuple(self._tensor(e.neutral.footprint) for e in self.embodiments)
-        self.root_edge_stretch = self._stretch_root_edge(human_length)
+        self.root_edge_stretch = self._stretch_root_edge(human_length / L_sim)
         self._future = self._tensor(self.future_frames, torch.int64)
 
-    def _stretch_root_edge(self, human_length: float) -> torch.Tensor:
+    def _stretch_root_edge(self, ref_over_sim: float) -> torch.Tensor:
         """Lengthen the reference root edge, in place in ``ref_features``, where it is shorter than the
         pair can stand (``retarget.standing_distance`` along it, the agents facing their
         demonstrators' headings, in normalised units): a reward for a spacing the bodies cannot reach
         pays nothing for every other edge (its d_l is summed with theirs). The edge keeps its
         direction, height and midpoint. Returns the factor applied to its xy per frame [T] (1: as
-        demonstrated)."""
+        demonstrated). ``ref_over_sim``: L_ref / L_sim."""
         root_xy = self.ref_features[:, 0, :2]
         length = torch.linalg.vector_norm(root_xy, dim=-1).clamp_min(1e-6)
         closest = standing_distance(root_xy / length[:, None], self.ref_heading, self._footprints)  # [T] m
-        L_sim = 0.5 * sum(float(e.morphology_length) for e in self.embodiments)
-        stretch = (closest * (human_length / L_sim) / length).clamp_min(1.0)
+        stretch = (closest * ref_over_sim / length).clamp_min(1.0)
         self.ref_features[:, 0, :2] *= stretch[:, None]
         return stretch
 
@@ -442,8 +442,6 @@ class InteractionEnv:
         vertex_body, vertex_offset = self._vertex_table()
         self.vertex_body = self._tensor(vertex_body, torch.int32)
         self.vertex_offset = self._tensor(vertex_offset)
-        lengths = [p["length"] for p in self._per_agent]
-        self.L_sim = torch.full((W,), 0.5 * (lengths[0] + lengths[1]), device=self.device)
         self.reward_weights = weights
         self._reward = FusedInteractionReward(
             self.vertex_body, self.vertex_offset, self.ref_edge_index, self.ref_features, self.L_sim, self.L_ref, weights
