@@ -259,8 +259,9 @@ def semantic_table(semantic: dict[str, Any]) -> str:
     """The whole-clip semantic measures as a short text table: one row per controller, then the
     demonstration (its own reference)."""
     fps = semantic["fps"]
-    head = ("contact", "false", "dist.err", "head.err", "swept°", "lag s", "corr", "concord", "fell at s", "upright")
-    lines = ["whole clip from frame 0 (distance error in body lengths, heading error in degrees)"]
+    head = ("contact", "false", "gap m", "dist.err", "head.err", "swept°", "lag s", "corr", "concord", "fell at s", "upright")
+    lines = ["whole clip from frame 0 (distance error in body lengths, heading error in degrees; gap: how near the end "
+             "effectors that touch in the demonstration come)"]
     lines.append(f"{'':<14}" + "".join(f"{h:>10}" for h in head))
     for name in (*CONTROLLERS, DEMONSTRATION):
         m = semantic["whole_clip"][name]
@@ -268,7 +269,7 @@ def semantic_table(semantic: dict[str, Any]) -> str:
         heading = None if m["heading_error_mean"] is None else np.degrees(m["heading_error_mean"])
         swept = None if m["swept_angle"] is None else np.degrees(m["swept_angle"])
         lines.append(
-            f"{name:<14}{_cell(m['contact_recall'], 10)}{_cell(m['false_contact'], 10)}"
+            f"{name:<14}{_cell(m['contact_recall'], 10)}{_cell(m['false_contact'], 10)}{_cell(m.get('contact_gap'), 10)}"
             f"{_cell(m['distance_error_mean'], 10, '.3f')}{_cell(heading, 10, '.1f')}{_cell(swept, 10, '.0f')}"
             f"{_cell(m['lag_s'], 10)}{_cell(m['correlation'], 10)}{_cell(m['concordance'], 10)}"
             f"{_cell(fall, 10, '.1f')}{_cell(m['upright_fraction'], 10)}"

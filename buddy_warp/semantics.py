@@ -17,6 +17,9 @@ compares the agents with the demonstration. Every threshold is a fixed fraction 
   touching pair, the fraction where the demonstration has none. ``contact_height``: where the
   hands meet (m), the mean height of the midpoint of the closest touching pair of hands (one
   member's wrist within the contact distance of the other's) over the frames with such a pair.
+  ``contact_gap``: how near the agents come where they miss, the median over the demonstration's
+  contact frames of the agents' distance (m) between the nearest of that frame's touching end
+  effectors, beside ``contact_distance``, the distance below which they count as touching (m).
 - relative motion: the horizontal root-to-root distance / L_pair and the relative heading over time
   against the demonstration's (error statistics), and the angle swept around each other (the
   unwrapped bearing of the root-to-root vector, last frame minus first).
@@ -188,12 +191,28 @@ def _contact_distance(motion: PairMotion, config: SemanticConfig) -> float:
     return config.contact_radius * float(motion.lengths.mean()) / SMPL_LENGTH
 
 
-def _touching(motion: PairMotion, config: SemanticConfig) -> np.ndarray:
-    """[T, 5, 5] bool: end effector i of member 0 within the contact distance of end effector j of member 1."""
+def _end_effector_distances(motion: PairMotion) -> np.ndarray:
+    """[T, 5, 5] distance (m) from end effector i of member 0 to end effector j of member 1."""
     v = motion.vertices
     ee0, ee1 = v[:, 0, _END_EFFECTORS], v[:, 1, _END_EFFECTORS]
-    dist = np.linalg.norm(ee0[:, :, None] - ee1[:, None], axis=-1)
-    return dist < _contact_distance(motion, config)
+    return np.linalg.norm(ee0[:, :, None] - ee1[:, None], axis=-1)
+
+
+def _touching(motion: PairMotion, config: SemanticConfig) -> np.ndarray:
+    """[T, 5, 5] bool: end effector i of member 0 within the contact distance of end effector j of member 1."""
+    return _end_effector_distances(motion) < _contact_distance(motion, config)
+
+
+def contact_gap(reference: PairMotion, agents: PairMotion, config: SemanticConfig = SemanticConfig()) -> float | None:
+    """The median, over the frames where the demonstration touches and the agents are valid, of the
+    agents' distance (m) between the nearest of the end-effector pairs the demonstration has touching
+    in that frame; None where there is no such frame."""
+    demo_touch = _touching(reference, config)
+    frames = demo_touch.any(axis=(1, 2)) & agents.valid & reference.valid
+    if not frames.any():
+        return None
+    dist = np.where(demo_touch, _end_effector_distances(agents), np.inf)[frames]
+    return float(np.median(dist.min(axis=(1, 2))))
 
 
 def contact_height(
@@ -271,8 +290,8 @@ def interaction_measures(
     """The agents' measures against the demonstration (module docstring), both over the same T frames.
 
     edges: [E, 2] the graph's edges (``graph_edges``); fps: frames per second of both motions.
-    Returns contact_recall, false_contact, contact_fraction, contact_height, distance_error_mean/_rms/_max,
-    heading_error_mean/_max (rad), swept_angle, swept_angle_demo (rad), bearing_error_mean (rad),
+    Returns contact_recall, false_contact, contact_fraction, contact_height, contact_gap, contact_distance,
+    distance_error_mean/_rms/_max, heading_error_mean/_max (rad), swept_angle, swept_angle_demo (rad), bearing_error_mean (rad),
     lag_frames, lag_s, correlation, concordance, correlation_at_zero, fell, fall_frame, upright_fraction,
     valid_fraction, frames.
     """
@@ -292,6 +311,8 @@ def interaction_measures(
     out["false_contact"] = float((~demo_frames[agent_frames]).mean()) if agent_frames.any() else None
     out["contact_fraction"] = float(agent_frames.mean())
     out["contact_height"] = contact_height(agents, config, valid)
+    out["contact_gap"] = contact_gap(reference, agents, config)
+    out["contact_distance"] = _contact_distance(agents, config)
 
     d_ref, bearing_ref = _roots(reference)
     d_agent, bearing_agent = _roots(agents)

@@ -1,9 +1,10 @@
 """The paper's showcase, reproduced and measured: every scene with the pairs of bodies it is shown
 on, one ``train.transfer`` run an entry, and the report that judges them.
 
-``MATRIX`` (scene -> pairs) is the paper's showcase: its scenes with the bodies it shows them on. ``run_showcase`` trains and evaluates its entries
-one after another, each as its own ``python -m train.transfer`` process (so Warp's state and memory
-start fresh for every pair) in ``<out>/<scene>-<A>-<B>/``, entry by entry resumable:
+``MATRIX`` (scene -> pairs) is the paper's showcase: its scenes with the bodies it shows them on.
+``run_showcase`` trains and evaluates its entries one after another, each as its own
+``python -m train.transfer`` process (so Warp's state and memory start fresh for every pair) in
+``<out>/<scene>-<A>-<B>/``, entry by entry resumable:
 
 - done (an ``evaluation.json`` of the checkpoint's iteration, the run's budget reached): skipped;
 - partial (a checkpoint short of its budget): continued with ``--resume``, which finishes the budget
@@ -434,7 +435,8 @@ def _still(entry: Entry, folder: Path, docs: Path, suffix: str = "") -> tuple[st
 
 
 def _figures(measures: dict[str, Any]) -> dict[str, Any]:
-    keys = ("contact_recall", "contact_fraction", "contact_height", "distance_error_mean", "swept_angle", "lag_s", "fell")
+    keys = ("contact_recall", "contact_fraction", "contact_height", "contact_gap", "contact_distance", "distance_error_mean",
+            "swept_angle", "lag_s", "fell")
     return {k: measures.get(k) for k in keys}
 
 
@@ -484,8 +486,15 @@ def _deg(value: float | None) -> str:
 
 
 TABLE_HEAD = ("entry", "state", "trained on", "train min", "r_ic policy", "r_ic IK", "r_ic zero", "x zero", "x IK",
-              "contact policy", "contact IK", "demo contact frames", "dist. err", "swept deg (demo)", "lag s",
-              "falls", "hand height m (demo)", "video", "targets met", "targets missed")  # fmt: skip
+              "contact policy", "contact IK", "gap m policy / IK (touch <)", "demo contact frames", "dist. err",
+              "swept deg (demo)", "lag s", "falls", "hand height m (demo)", "video", "targets met", "targets missed")  # fmt: skip
+
+
+def _gap(policy: dict[str, Any], ik: dict[str, Any]) -> str:
+    if policy.get("contact_gap") is None and ik.get("contact_gap") is None:
+        return "-"
+    gaps = f"{_num(policy.get('contact_gap'), '.2f')} / {_num(ik.get('contact_gap'), '.2f')}"
+    return f"{gaps} (< {_num(policy.get('contact_distance'), '.2f')})"
 
 
 def _table_row(row: dict[str, Any]) -> str:
@@ -503,6 +512,7 @@ def _table_row(row: dict[str, Any]) -> str:
         _num(r["policy"]), _num(r["ik_retarget"]), _num(r["zero_action"]),
         _num(row["policy_over_zero"], ".2f"), _num(row["policy_over_ik"], ".2f"),
         _num(policy.get("contact_recall"), ".2f"), _num(ik.get("contact_recall"), ".2f"),
+        _gap(policy, ik),
         _num(demo.get("contact_fraction"), ".2f"),
         _num(policy.get("distance_error_mean")),
         f"{_deg(policy.get('swept_angle'))} ({_deg(row['swept_angle_demo'])})",
@@ -528,7 +538,9 @@ def report_markdown(summary: dict[str, Any]) -> str:
         "the zero action's and the IK baseline's. The semantic figures are those of the whole clip played",
         "from frame 0: contact recall (of the demonstration's frames with hands or other end effectors",
         "touching, the fraction where the pair touches) of the policy and of the IK baseline, beside the",
-        "fraction of the demonstration's frames with contact; the root distance error in body lengths;",
+        "fraction of the demonstration's frames with contact; how near they come (m: over those frames, the",
+        "median distance between the end effectors that touch there; they touch below the distance in",
+        "brackets, 10 cm at a person's size, scaled by the bodies' L); the root distance error in body lengths;",
         "the angle swept around each other beside the demonstration's; the timing lag (s, positive: late);",
         "the height where the hands meet (m), beside the demonstrators'. Falls: evaluation episodes that",
         "ended in a fall. The targets are the showcase's (`buddy_warp.showcase.entry_targets`), checked from these numbers. A `-` is a",

@@ -16,6 +16,7 @@ from buddy_warp.semantics import (
     agent_motion,
     aggregate,
     best_lag,
+    contact_gap,
     contact_height,
     demonstration_motion,
     graph_edges,
@@ -141,7 +142,8 @@ def test_a_copy_at_another_size_scores_like_the_copy(demo):
     copy, scaled = measures(demo, demo), measures(demo, small)
     assert copy.keys() == scaled.keys()
     for key, value in copy.items():
-        value = value * s if key == "contact_height" else value  # the one measure in metres
+        in_metres = key in ("contact_height", "contact_gap", "contact_distance")
+        value = value * s if in_metres and value is not None else value
         assert scaled[key] == (value if value is None or isinstance(value, bool) else pytest.approx(value, abs=1e-9)), key
 
 
@@ -179,6 +181,25 @@ def test_contact_height_is_the_mean_height_of_the_closest_meeting_hands(demo, de
     assert contact_height(motion) == pytest.approx(np.mean(heights))
     assert measures(demo, motion)["contact_height"] == pytest.approx(np.mean(heights))
     assert contact_height(motion, valid=t >= 90) is None  # they never meet there
+
+
+def test_contact_gap_is_the_median_distance_of_the_demonstrated_touching_pair(demo, demo_positions):
+    rng = np.random.default_rng(3)
+    agents = demo_positions.copy()
+    gaps = rng.uniform(0.0, 0.5, T)
+    for f in np.arange(T)[HOLD]:  # the agents' hands apart by a random gap where the demonstrators' meet
+        direction = rng.normal(size=3)
+        agents[f, 0, L_WRIST] = agents[f, 1, R_WRIST] + gaps[f] * direction / np.linalg.norm(direction)
+    valid = np.arange(T) < 70
+    m = measures(demo, with_vertices(demo, agents, valid=valid))
+    # the reference: the demonstration touches at this one pair of hands only, its other end effectors far apart
+    assert m["contact_gap"] == pytest.approx(np.median(gaps[40:70]))
+    assert m["contact_distance"] == pytest.approx(0.10)  # two adults at the SMPL rest size
+    assert measures(demo, demo)["contact_gap"] < 0.10  # the demonstration itself touches
+    frozen = np.broadcast_to(demo.vertices[:1], demo.vertices.shape)
+    far = np.linalg.norm(frozen[HOLD, 0, L_WRIST] - frozen[HOLD, 1, R_WRIST], axis=-1)
+    assert contact_gap(demo, with_vertices(demo, frozen)) == pytest.approx(np.median(far))
+    assert contact_gap(demo, with_vertices(demo, agents, valid=np.arange(T) >= 80)) is None  # no valid contact frame
 
 
 def test_root_distance_error_is_in_body_lengths(demo):

@@ -92,11 +92,12 @@ def fake_run(
 
 def evaluation(
     iteration: int, r_ic=(0.3, 0.1, 0.1), fall_fraction=0.0, contact=(0.6, 0.2), demo_contact=(1.0, 0.7),
-    swept=(-7.0, -6.0), height=(None, None, None), training_s=1200.0, episodes=16,
+    swept=(-7.0, -6.0), height=(None, None, None), training_s=1200.0, episodes=16, gap=(None, None),
 ) -> dict:  # fmt: skip
     """An evaluation.json with the given figures: r_ic (policy, IK, zero), the policy's fall
     fraction, whole-clip contact recall (policy, IK), the demonstration's (recall, contact
-    fraction), swept angle (policy, demonstration), meeting height (policy, IK, demonstration)."""
+    fraction), swept angle (policy, demonstration), meeting height (policy, IK, demonstration), how near
+    the end effectors come where the demonstration touches (policy, IK; m, touching below 0.1 m)."""
     policy, ik, zero = r_ic
     common = {"distance_error_mean": 0.1, "lag_s": 0.2, "fell": False, "contact_fraction": 0.3, "swept_angle_demo": swept[1]}
     return {
@@ -106,8 +107,10 @@ def evaluation(
         "interaction_reward": {"policy": policy, "ik_retarget": ik, "zero_action": zero},
         "fall_fraction": {"policy": fall_fraction, "ik_retarget": 0.0, "zero_action": 0.0},
         "semantic": {"whole_clip": {
-            "policy": {**common, "contact_recall": contact[0], "swept_angle": swept[0], "contact_height": height[0]},
-            "ik_retarget": {**common, "contact_recall": contact[1], "swept_angle": 0.0, "contact_height": height[1]},
+            "policy": {**common, "contact_recall": contact[0], "swept_angle": swept[0], "contact_height": height[0],
+                       "contact_gap": gap[0], "contact_distance": 0.1},
+            "ik_retarget": {**common, "contact_recall": contact[1], "swept_angle": 0.0, "contact_height": height[1],
+                            "contact_gap": gap[1], "contact_distance": 0.1},
             "zero_action": {**common, "contact_recall": 0.0, "swept_angle": 0.0, "contact_height": None},
             "demonstration": {**common, "contact_recall": demo_contact[0], "contact_fraction": demo_contact[1],
                               "swept_angle": swept[1], "distance_error_mean": 0.0, "contact_height": height[2]},
@@ -208,7 +211,7 @@ def test_the_report_holds_each_runs_numbers_and_the_targets_checked_from_them(tm
     write_mp4(out / CIRCLING.name / "video.mp4", iter(grey), 30.0)
     # go2ar handshake: 2.4x zero but 1.2x IK, 2 falls, contact no better than IK
     fake_run(out / go2ar.name, go2ar, 80, 1200.0, evaluation=evaluation(
-        80, r_ic=(0.12, 0.1, 0.05), fall_fraction=2 / 16, contact=(0.2, 0.2), training_s=900.0))  # fmt: skip
+        80, r_ic=(0.12, 0.1, 0.05), fall_fraction=2 / 16, contact=(0.2, 0.2), training_s=900.0, gap=(0.214, 0.5)))  # fmt: skip
     (out / go2ar.name / "video.mp4").write_bytes(b"")  # a video cut short: no still, the report still written
     # humanoid+child: no falls, 1.6x zero, the hands never meet
     fake_run(out / humans.name, humans, 80, 1200.0, evaluation=evaluation(80, r_ic=(0.16, 0.2, 0.1), contact=(0.0, 0.0)))
@@ -237,11 +240,13 @@ def test_the_report_holds_each_runs_numbers_and_the_targets_checked_from_them(tm
     assert (row["r_ic policy"], row["r_ic IK"], row["r_ic zero"]) == ("0.120", "0.100", "0.050")
     assert (row["x zero"], row["x IK"], row["falls"]) == ("2.40", "1.20", "2/16")
     assert row["targets met"] == "r_ic >= 2x zero"
+    assert row["gap m policy / IK (touch <)"] == "0.21 / 0.50 (< 0.10)"
     assert row["targets missed"] == "r_ic >= 1.3x IK, <= 1 fall in 16, contact > IK"
     circling = dict(zip(head, [c.strip() for c in lines[CIRCLING.label].strip("|").split("|")]))
     assert circling["swept deg (demo)"] == f"{math.degrees(-7.0):.0f} ({math.degrees(-6.0):.0f})"
     assert circling["video"] == "[video](../out/circling-stretch-stretch/video.mp4)"
     assert circling["targets missed"] == "-"
+    assert circling["gap m policy / IK (touch <)"] == "-"  # an evaluation from before the figure
     assert lines["dancing:go2ar,go2ar"].startswith("| dancing:go2ar,go2ar | not run |")
     # the stills: the circling video's five frames, none for the broken video or the run without one
     assert f"![{CIRCLING.label}](showcase/{CIRCLING.name}.png)" in md
