@@ -41,6 +41,7 @@ from buddy_warp.semantics import (
     graph_edges,
     interaction_measures,
 )
+from buddy_warp.touch import EndEffectorSurfaces
 
 MAX_EVAL_WORLDS = 16
 EVALUATION_SEED = 12345
@@ -78,11 +79,12 @@ def plot_learning_curves(metrics_csv: Path, png: Path) -> Path | None:
 
 class AgentBodies:
     """What the semantic measures read of an env's agents: the world-local graph-vertex table
-    (``export.playback.vertex_table``), the root bodies and each body's size, fall height and
-    neutral heading."""
+    (``export.playback.vertex_table``), the root bodies, each body's size, fall height and neutral
+    heading, and the end effectors' surfaces (``buddy_warp.touch``)."""
 
     def __init__(self, env: InteractionEnv) -> None:
         self.vertex_body, self.vertex_offset = vertex_table(env.world)
+        self.surfaces = EndEffectorSurfaces(env.embodiments, self.vertex_body)
         self.root_body = np.array([slot.root_body for slot in env.slots])
         self.lengths = [e.morphology_length for e in env.embodiments]
         self.fall_height = [e.fall_height for e in env.embodiments]
@@ -91,7 +93,8 @@ class AgentBodies:
     def motion(self, body_q: np.ndarray, valid: np.ndarray | None = None) -> PairMotion:
         """The pair of one world from its body transforms [T, bodies_per_world, 7]."""
         vertices = vertex_positions(body_q, self.vertex_body, self.vertex_offset)
-        return agent_motion(vertices, body_q[:, self.root_body], self.lengths, self.fall_height, self.neutral_yaw, valid)
+        gaps = self.surfaces.gaps(body_q)
+        return agent_motion(vertices, body_q[:, self.root_body], self.lengths, self.fall_height, self.neutral_yaw, valid, gaps)
 
 
 class EpisodeRecorder:

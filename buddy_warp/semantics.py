@@ -6,12 +6,16 @@ counterparts of each member ([T, 2, 22, 3]: the demonstrators' joints, or the ag
 through ``buddy_warp.embodiments.correspond``), each root's heading, height and uprightness, and each
 body's size L (its morphology length: a demonstrator's rest pelvis height scaled by their bones, an
 embodiment's neutral root-vertex height). ``interaction_measures(reference, agents, edges, fps)``
-compares the agents with the demonstration. Every threshold is a fixed fraction of L, so one
-``SemanticConfig`` serves every scene and every body size:
+compares the agents with the demonstration. Every threshold is a fixed fraction of L (but for the
+surfaces' touching distance, a physical one), so one ``SemanticConfig`` serves every scene and
+every body size:
 
 - contact: end effector i of one member and end effector j of the other (head, wrists, feet) touch
   when closer than ``contact_radius * L_pair / L_smpl`` (``contact_radius`` metres at the SMPL rest
-  size, ``L_pair`` the mean of the two members' L). ``contact_recall``: of the demonstration's
+  size, ``L_pair`` the mean of the two members' L): the demonstrators, known by their joints alone.
+  A motion that carries its end effectors' surface distances (``end_effector_gap``: simulated
+  agents, ``buddy_warp.touch``) touches where the surfaces come within ``touch_gap`` instead, and
+  its gaps are those surface distances. ``contact_recall``: of the demonstration's
   frames with a touching pair, the fraction where the agents touch at one of that frame's pairs
   (the same joints through the correspondence); ``false_contact``: of the agents' frames with a
   touching pair, the fraction where the demonstration has none. ``contact_height``: where the
@@ -19,7 +23,8 @@ compares the agents with the demonstration. Every threshold is a fixed fraction 
   member's wrist within the contact distance of the other's) over the frames with such a pair.
   ``contact_gap``: how near the agents come where they miss, the median over the demonstration's
   contact frames of the agents' distance (m) between the nearest of that frame's touching end
-  effectors, beside ``contact_distance``, the distance below which they count as touching (m).
+  effectors, beside ``contact_distance``, the distance below which they count as touching (m; for
+  surfaces, ``touch_gap``).
 - relative motion: the horizontal root-to-root distance / L_pair and the relative heading over time
   against the demonstration's (error statistics), and the angle swept around each other (the
   unwrapped bearing of the root-to-root vector, last frame minus first).
@@ -53,6 +58,7 @@ from buddy_warp.skeleton import END_EFFECTORS, JOINT_INDEX, NUM_JOINTS, REST_OFF
 SMPL_LENGTH = float(REST_OFFSETS[0, 2])
 _END_EFFECTORS = np.array([JOINT_INDEX[e] for e in END_EFFECTORS])
 _HANDS = np.array([JOINT_INDEX["l_wrist"], JOINT_INDEX["r_wrist"]])
+_EE_HANDS = np.array([END_EFFECTORS.index("l_wrist"), END_EFFECTORS.index("r_wrist")])
 _PELVIS, _NECK = JOINT_INDEX["pelvis"], JOINT_INDEX["neck"]
 
 
@@ -61,6 +67,7 @@ class SemanticConfig:
     """The measures' fixed constants (the same for every scene; module docstring).
 
     contact_radius: end effectors closer than this touch (m, at the SMPL rest size; scaled by L).
+    touch_gap: end-effector surfaces closer than this touch (m; motions with ``end_effector_gap``).
     max_lag_s: the largest timing lag searched (s). min_overlap: the least fraction of the valid
     frames a lag must keep paired. max_tilt_deg: a root tilted more than this is not upright.
     demonstrator_fall_fraction: a demonstrator's pelvis below this fraction of L has fallen (the
@@ -68,6 +75,7 @@ class SemanticConfig:
     """
 
     contact_radius: float = 0.10
+    touch_gap: float = 0.01
     max_lag_s: float = 1.0
     min_overlap: float = 0.5
     max_tilt_deg: float = 45.0
@@ -85,7 +93,9 @@ class PairMotion:
     each member's facing angle about +Z (rad, 0 faces +X). lengths: [2] each body's L (m).
     root_height: [T, 2] height of the body the fall rule reads (m). root_up: [T, 2] z of that body's
     up axis. fall_height: [2] the root height below which a member has fallen (m). valid: [T] bool,
-    false after an early end.
+    false after an early end. end_effector_gap: [T, 5, 5] or None, the signed distance (m) between
+    the surfaces of end effector i of member 0 and end effector j of member 1
+    (``skeleton.END_EFFECTORS`` order), where the bodies have surfaces.
     """
 
     vertices: np.ndarray
@@ -95,6 +105,7 @@ class PairMotion:
     root_up: np.ndarray
     fall_height: np.ndarray
     valid: np.ndarray
+    end_effector_gap: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         v = np.asarray(self.vertices, dtype=np.float64)
@@ -111,6 +122,12 @@ class PairMotion:
             if a.shape != shape:
                 raise BuddyError(f"PairMotion: {name} must be {list(shape)}, got {list(a.shape)}")
             set_(self, name, a)
+        if self.end_effector_gap is not None:
+            gap = np.asarray(self.end_effector_gap, dtype=np.float64)
+            if gap.shape != (T, len(END_EFFECTORS), len(END_EFFECTORS)):
+                n = len(END_EFFECTORS)
+                raise BuddyError(f"PairMotion: end_effector_gap must be {[T, n, n]}, got {list(gap.shape)}")
+            set_(self, "end_effector_gap", gap)
         if not np.all(self.lengths > 0):
             raise BuddyError(f"PairMotion: body lengths must be positive, got {self.lengths.tolist()}")
 
@@ -121,8 +138,9 @@ class PairMotion:
     def frames(self, start: int, stop: int) -> PairMotion:
         """The frames ``start:stop`` of this motion."""
         s = slice(start, stop)
+        gap = None if self.end_effector_gap is None else self.end_effector_gap[s]
         return PairMotion(
-            self.vertices[s], self.heading[s], self.lengths, self.root_height[s], self.root_up[s], self.fall_height, self.valid[s]
+            self.vertices[s], self.heading[s], self.lengths, self.root_height[s], self.root_up[s], self.fall_height, self.valid[s], gap
         )
 
 
@@ -156,11 +174,13 @@ def agent_motion(
     fall_height: Sequence[float],
     neutral_yaw: Sequence[float] = (0.0, 0.0),
     valid: np.ndarray | None = None,
+    end_effector_gap: np.ndarray | None = None,
 ) -> PairMotion:
     """A simulated pair as a ``PairMotion``: vertices [T, 2, 22, 3], each agent's root body transform
     root_q [T, 2, 7] (position, quaternion xyzw), its morphology length and fall height [2], and the
     yaw of its neutral root rotation [2] (so that the heading is 0 where the body faces +X as a
-    demonstrator does); valid [T] (default all)."""
+    demonstrator does); valid [T] (default all); the end effectors' surface distances [T, 5, 5]
+    (``buddy_warp.touch``; None: touch by the joint-distance rule)."""
     q = np.asarray(root_q, dtype=np.float64)
     x, y = q[..., 3], q[..., 4]
     up = 1.0 - 2.0 * (x * x + y * y)  # z of the rotated unit z axis
@@ -173,6 +193,7 @@ def agent_motion(
         root_up=up,
         fall_height=np.asarray(fall_height, dtype=np.float64),
         valid=np.ones(T, dtype=bool) if valid is None else valid,
+        end_effector_gap=end_effector_gap,
     )
 
 
@@ -187,12 +208,18 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
 
 
 def _contact_distance(motion: PairMotion, config: SemanticConfig) -> float:
-    """The distance (m) below which two end effectors of this pair touch."""
+    """The distance (m) below which two end effectors of this pair touch: between surfaces where the
+    motion has them, else between joints."""
+    if motion.end_effector_gap is not None:
+        return config.touch_gap
     return config.contact_radius * float(motion.lengths.mean()) / SMPL_LENGTH
 
 
 def _end_effector_distances(motion: PairMotion) -> np.ndarray:
-    """[T, 5, 5] distance (m) from end effector i of member 0 to end effector j of member 1."""
+    """[T, 5, 5] distance (m) from end effector i of member 0 to end effector j of member 1: between
+    their surfaces where the motion has them, else between their joints."""
+    if motion.end_effector_gap is not None:
+        return motion.end_effector_gap
     v = motion.vertices
     ee0, ee1 = v[:, 0, _END_EFFECTORS], v[:, 1, _END_EFFECTORS]
     return np.linalg.norm(ee0[:, :, None] - ee1[:, None], axis=-1)
@@ -224,7 +251,7 @@ def contact_height(
     meet."""
     v = motion.vertices
     hands0, hands1 = v[:, 0, _HANDS], v[:, 1, _HANDS]  # [T, 2, 3] each
-    dist = np.linalg.norm(hands0[:, :, None] - hands1[:, None], axis=-1).reshape(len(v), -1)  # [T, 4]
+    dist = _end_effector_distances(motion)[:, _EE_HANDS][:, :, _EE_HANDS].reshape(len(v), -1)  # [T, 4]
     closest = dist.argmin(axis=1)
     t = np.arange(len(v))
     meet = (dist[t, closest] < _contact_distance(motion, config)) & (motion.valid if valid is None else valid)

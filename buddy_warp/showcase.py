@@ -43,6 +43,7 @@ from buddy_warp.eig import load_eig
 from buddy_warp.embodiments.correspondence import correspond
 from buddy_warp.errors import BuddyError
 from buddy_warp.pipeline import EVALUATION_NAME, RunFolder
+from buddy_warp.semantics import SemanticConfig
 from buddy_warp.skeleton import JOINT_NAMES
 
 #: scene -> the pairs it is shown on (the paper's showcase), in the order they are run
@@ -379,12 +380,14 @@ def entry_targets(entry: Entry, report: dict[str, Any]) -> dict[str, bool]:
     """The showcase's targets that apply to ``entry``, each checked from its ``evaluation.json``
     figures: target -> met. Robot pairs: r_ic >= 2x the zero action's and >= 1.3x IK's, at most 1
     fall in 16 episodes, and where the demonstration has contact a whole-clip contact recall above
-    IK's; the default Stretch circling also: contact recall >= 0.5 and the swept angle within 30%
+    IK's and above the zero action's (a pair whose idle bodies already press together has not
+    learned to touch); the default Stretch circling also: contact recall >= 0.5 and the swept angle within 30%
     of the demonstration's; humanoid+child: no fall, r_ic >= 1.5x the zero action's, contact > 0."""
     r_ic = report["interaction_reward"]
     falls = report["fall_fraction"]["policy"]
     clip = report.get("semantic", {}).get("whole_clip", {})
     policy, ik, demo = clip.get("policy", {}), clip.get("ik_retarget", {}), clip.get("demonstration", {})
+    zero = clip.get("zero_action", {})
     recall = policy.get("contact_recall") or 0.0
     over_zero, over_ik = _ratio(r_ic["policy"], r_ic["zero_action"]), _ratio(r_ic["policy"], r_ic["ik_retarget"])
     targets: dict[str, bool] = {}
@@ -394,6 +397,7 @@ def entry_targets(entry: Entry, report: dict[str, Any]) -> dict[str, bool]:
         targets["<= 1 fall in 16"] = falls <= MAX_FALL_FRACTION + 1e-9
         if demo.get("contact_recall") is not None:
             targets["contact > IK"] = recall > (ik.get("contact_recall") or 0.0)
+            targets["contact > zero"] = recall > (zero.get("contact_recall") or 0.0)
         if entry == Entry("circling", ("stretch", "stretch")):
             targets["contact >= 0.5"] = recall >= 0.5
             swept, swept_demo = policy.get("swept_angle"), policy.get("swept_angle_demo")
@@ -486,8 +490,16 @@ def _deg(value: float | None) -> str:
 
 
 TABLE_HEAD = ("entry", "state", "trained on", "train min", "r_ic policy", "r_ic IK", "r_ic zero", "x zero", "x IK",
-              "contact policy", "contact IK", "gap m policy / IK (touch <)", "demo contact frames", "dist. err",
+              "contact policy", "contact IK", "contact zero", "gap m policy / IK (touch <)", "demo contact frames", "dist. err",
               "swept deg (demo)", "lag s", "falls", "hand height m (demo)", "video", "targets met", "targets missed")  # fmt: skip
+
+
+def _contact(measures: dict[str, Any]) -> str:
+    """A controller's contact recall, marked ``(j)`` where its evaluation touched by the joints'
+    distance (before the end effectors' surfaces decided)."""
+    recall = measures.get("contact_recall")
+    by_surfaces = measures.get("contact_distance") == SemanticConfig().touch_gap
+    return _num(recall, ".2f") + ("" if recall is None or by_surfaces else " (j)")
 
 
 def _gap(policy: dict[str, Any], ik: dict[str, Any]) -> str:
@@ -504,6 +516,7 @@ def _table_row(row: dict[str, Any]) -> str:
     clip = row["whole_clip"]
     policy, ik, demo = clip.get("policy", {}), clip.get("ik_retarget", {}), clip.get("demonstration", {})
     r = row["r_ic"]
+    zero = clip.get("zero_action", {})
     falls = row["falls"]
     link = f"[video]({row['link']})" if row["link"] else "-"
     cells = [
@@ -511,7 +524,7 @@ def _table_row(row: dict[str, Any]) -> str:
         row["card"], f"{row['training_minutes']:.1f}",
         _num(r["policy"]), _num(r["ik_retarget"]), _num(r["zero_action"]),
         _num(row["policy_over_zero"], ".2f"), _num(row["policy_over_ik"], ".2f"),
-        _num(policy.get("contact_recall"), ".2f"), _num(ik.get("contact_recall"), ".2f"),
+        _contact(policy), _contact(ik), _contact(zero),
         _gap(policy, ik),
         _num(demo.get("contact_fraction"), ".2f"),
         _num(policy.get("distance_error_mean")),
@@ -537,10 +550,13 @@ def report_markdown(summary: dict[str, Any]) -> str:
         f"`{summary['out']}/`. r_ic: mean per step over the evaluation episodes; x zero, x IK: the policy's r_ic over",
         "the zero action's and the IK baseline's. The semantic figures are those of the whole clip played",
         "from frame 0: contact recall (of the demonstration's frames with hands or other end effectors",
-        "touching, the fraction where the pair touches) of the policy and of the IK baseline, beside the",
-        "fraction of the demonstration's frames with contact; how near they come (m: over those frames, the",
-        "median distance between the end effectors that touch there; they touch below the distance in",
-        "brackets, 10 cm at a person's size, scaled by the bodies' L); the root distance error in body lengths;",
+        "touching, the fraction where the pair touches) of the policy, the IK baseline and the zero action,",
+        "beside the fraction of the demonstration's frames with contact. The agents touch where the",
+        "surfaces of their end effectors (the collision shape nearest each end-effector point: a gripper,",
+        "a hand, a foot) meet, within the distance in brackets (`buddy_warp.touch`); (j): an evaluation",
+        "from before that rule, where end-effector points within 10 cm at a person's size, scaled by the",
+        "bodies' L, touched. How near they come (m): over those frames, the median distance between the",
+        "end effectors that touch there. The root distance error is in body lengths;",
         "the angle swept around each other beside the demonstration's; the timing lag (s, positive: late);",
         "the height where the hands meet (m), beside the demonstrators'. Falls: evaluation episodes that",
         "ended in a fall. The targets are the showcase's (`buddy_warp.showcase.entry_targets`), checked from these numbers. A `-` is a",
@@ -569,11 +585,12 @@ def report_markdown(summary: dict[str, Any]) -> str:
         lines.pop()
     hs = summary["handshake"]
     lines += ["", "## Handshake height: does the pair adapt it to its bodies?", "",
-              "Mean height (m) of the midpoint of the two hands where they meet, over the whole clip.", "",
-              "| pair | policy | IK baseline | demonstration |", "| --- | --- | --- | --- |"]  # fmt: skip
+              "Mean height (m) of the midpoint of the two hands where they meet, over the whole clip; the",
+              "zero action's where the idle pair's hands already touch.", "",
+              "| pair | policy | IK baseline | zero action | demonstration |", "| --- | --- | --- | --- | --- |"]  # fmt: skip
     for pair in hs["pairs"]:
         lines.append(f"| {pair['agents']} | {_num(pair['policy'], '.2f')} | {_num(pair['ik_retarget'], '.2f')} | "
-                     f"{_num(pair['demonstration'], '.2f')} |")  # fmt: skip
+                     f"{_num(pair.get('zero_action'), '.2f')} | {_num(pair['demonstration'], '.2f')} |")  # fmt: skip
     order = {True: "met", False: "missed", None: "not measured (a pair has not run, or its hands never meet)"}
     lines += ["", f"Ordering go2ar+go2ar < go2ar+stretch < stretch+stretch: **{order[hs['ordered']]}**."]
     sp = summary["sparring"]
@@ -642,7 +659,7 @@ def showcase_summary(entries: Sequence[Entry], out: Path, docs: Path) -> dict[st
     for pair in HANDSHAKE_ORDER:
         row = by_entry.get(Entry("handshake", pair).label, {})
         clip = row.get("whole_clip", {})
-        figures = {k: clip.get(k, {}).get("contact_height") for k in ("policy", "ik_retarget", "demonstration")}
+        figures = {k: clip.get(k, {}).get("contact_height") for k in ("policy", "ik_retarget", "zero_action", "demonstration")}
         heights[pair] = figures["policy"]
         pairs.append({"agents": "+".join(pair), **figures})
     sparring = Entry("sparring", ("go2ar", "go2ar"))

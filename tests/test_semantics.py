@@ -11,6 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from buddy_warp.errors import BuddyError
 from buddy_warp.semantics import (
     PairMotion,
     agent_motion,
@@ -300,7 +301,7 @@ def short_run(tmp_path_factory):
 def test_evaluate_run_measures_every_controller_and_the_demonstration_over_the_whole_clip(short_run, tmp_path):
     import json
 
-    from buddy_warp.evaluation import CONTROLLERS, summary_table, evaluate_run
+    from buddy_warp.evaluation import CONTROLLERS, evaluate_run, summary_table
 
     report = evaluate_run(short_run, episodes=2, json_path=tmp_path / "eval.json")
     # strict JSON: undefined measures are null, never NaN
@@ -315,6 +316,7 @@ def test_evaluate_run_measures_every_controller_and_the_demonstration_over_the_w
     for name in CONTROLLERS:
         assert clip[name]["frames"] == 60 and clip[name]["swept_angle_demo"] == pytest.approx(ref["swept_angle"])
         assert 0.0 <= clip[name]["upright_fraction"] <= 1.0 and 0.0 <= clip[name]["r_ic_mean"] <= 1.0
+        assert clip[name]["contact_distance"] == pytest.approx(0.01)  # agents touch by their surfaces
         episodes = semantic["episodes"][name]
         assert episodes["mean"]["episodes"] == len(episodes["episodes"]) >= 2
         for row in episodes["episodes"]:
@@ -324,3 +326,27 @@ def test_evaluate_run_measures_every_controller_and_the_demonstration_over_the_w
     assert clip["zero_action"]["contact_recall"] == 0.0
     table = summary_table(report)
     assert "demonstration" in table and "contact" in table and "swept" in table
+
+
+def test_surfaces_decide_contact_where_a_motion_has_them(demo, demo_positions):
+    """Agents whose joints coincide with the demonstrators' but whose end-effector surfaces stay
+    apart, except where they are given touching: contact, its gap and the height where the hands
+    meet follow the surfaces."""
+    rng = np.random.default_rng(5)
+    gap = rng.uniform(0.02, 0.4, (T, 5, 5))  # every surface apart...
+    ee_l, ee_r = 1, 2  # l_wrist, r_wrist in END_EFFECTORS order
+    touching = np.arange(T)[50:70]
+    gap[touching, ee_l, ee_r] = rng.uniform(-0.01, 0.0099, touching.size)  # ...but these held hands
+    motion = with_vertices(demo, demo_positions, end_effector_gap=gap)
+    m = measures(demo, motion)
+    assert m["contact_recall"] == pytest.approx(20 / 40)  # of the 40 frames the demonstrators hold hands
+    assert m["false_contact"] == 0.0
+    assert m["contact_distance"] == pytest.approx(0.01)  # the surfaces' rule, whatever the bodies' size
+    assert m["contact_gap"] == pytest.approx(np.median(gap[HOLD, ee_l, ee_r]))
+    hands = [(gap[f, i, j], 0.5 * (demo_positions[f, 0, a, 2] + demo_positions[f, 1, b, 2]))
+             for f in touching for i, a in ((1, L_WRIST), (2, R_WRIST)) for j, b in ((1, L_WRIST), (2, R_WRIST))
+             if gap[f, i, j] == gap[f, 1:3, 1:3].min()]  # fmt: skip
+    assert m["contact_height"] == pytest.approx(np.mean([z for _, z in hands]))
+    assert motion.frames(50, 60).end_effector_gap.shape == (10, 5, 5)
+    with pytest.raises(BuddyError, match="end_effector_gap"):
+        with_vertices(demo, demo_positions, end_effector_gap=gap[:, :4])

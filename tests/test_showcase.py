@@ -92,12 +92,14 @@ def fake_run(
 
 def evaluation(
     iteration: int, r_ic=(0.3, 0.1, 0.1), fall_fraction=0.0, contact=(0.6, 0.2), demo_contact=(1.0, 0.7),
-    swept=(-7.0, -6.0), height=(None, None, None), training_s=1200.0, episodes=16, gap=(None, None),
+    swept=(-7.0, -6.0), height=(None, None, None), training_s=1200.0, episodes=16, gap=(None, None), touch=0.1,
+    zero_contact=0.0,
 ) -> dict:  # fmt: skip
     """An evaluation.json with the given figures: r_ic (policy, IK, zero), the policy's fall
     fraction, whole-clip contact recall (policy, IK), the demonstration's (recall, contact
     fraction), swept angle (policy, demonstration), meeting height (policy, IK, demonstration), how near
-    the end effectors come where the demonstration touches (policy, IK; m, touching below 0.1 m)."""
+    the end effectors come where the demonstration touches (policy, IK; m), touching below ``touch``
+    (m: 0.01, the surfaces' rule; else an evaluation from before it), the zero action's contact recall."""
     policy, ik, zero = r_ic
     common = {"distance_error_mean": 0.1, "lag_s": 0.2, "fell": False, "contact_fraction": 0.3, "swept_angle_demo": swept[1]}
     return {
@@ -108,10 +110,11 @@ def evaluation(
         "fall_fraction": {"policy": fall_fraction, "ik_retarget": 0.0, "zero_action": 0.0},
         "semantic": {"whole_clip": {
             "policy": {**common, "contact_recall": contact[0], "swept_angle": swept[0], "contact_height": height[0],
-                       "contact_gap": gap[0], "contact_distance": 0.1},
+                       "contact_gap": gap[0], "contact_distance": touch},
             "ik_retarget": {**common, "contact_recall": contact[1], "swept_angle": 0.0, "contact_height": height[1],
-                            "contact_gap": gap[1], "contact_distance": 0.1},
-            "zero_action": {**common, "contact_recall": 0.0, "swept_angle": 0.0, "contact_height": None},
+                            "contact_gap": gap[1], "contact_distance": touch},
+            "zero_action": {**common, "contact_recall": zero_contact, "swept_angle": 0.0, "contact_height": None,
+                            "contact_distance": touch},
             "demonstration": {**common, "contact_recall": demo_contact[0], "contact_fraction": demo_contact[1],
                               "swept_angle": swept[1], "distance_error_mean": 0.0, "contact_height": height[2]},
         }},
@@ -209,9 +212,10 @@ def test_the_report_holds_each_runs_numbers_and_the_targets_checked_from_them(tm
     fake_run(out / CIRCLING.name, CIRCLING, 80, 1200.0, evaluation=evaluation(80, fall_fraction=1 / 16))
     grey = [np.full((36, 64, 3), 40 * k, dtype=np.uint8) for k in range(6)]
     write_mp4(out / CIRCLING.name / "video.mp4", iter(grey), 30.0)
-    # go2ar handshake: 2.4x zero but 1.2x IK, 2 falls, contact no better than IK
+    # go2ar handshake: 2.4x zero but 1.2x IK, 2 falls, contact no better than IK nor the zero action
     fake_run(out / go2ar.name, go2ar, 80, 1200.0, evaluation=evaluation(
-        80, r_ic=(0.12, 0.1, 0.05), fall_fraction=2 / 16, contact=(0.2, 0.2), training_s=900.0, gap=(0.214, 0.5)))  # fmt: skip
+        80, r_ic=(0.12, 0.1, 0.05), fall_fraction=2 / 16, contact=(0.2, 0.2), training_s=900.0, gap=(0.214, 0.5),
+        touch=0.01, zero_contact=0.3))  # fmt: skip
     (out / go2ar.name / "video.mp4").write_bytes(b"")  # a video cut short: no still, the report still written
     # humanoid+child: no falls, 1.6x zero, the hands never meet
     fake_run(out / humans.name, humans, 80, 1200.0, evaluation=evaluation(80, r_ic=(0.16, 0.2, 0.1), contact=(0.0, 0.0)))
@@ -221,10 +225,11 @@ def test_the_report_holds_each_runs_numbers_and_the_targets_checked_from_them(tm
     rows = {row["entry"]: row for row in summary["entries"]}
     assert rows[CIRCLING.label]["targets"] == {
         "r_ic >= 2x zero": True, "r_ic >= 1.3x IK": True, "<= 1 fall in 16": True, "contact > IK": True,
-        "contact >= 0.5": True, "swept within 30%": True,
+        "contact > zero": True, "contact >= 0.5": True, "swept within 30%": True,
     }  # fmt: skip
     assert rows[go2ar.label]["targets"] == {
         "r_ic >= 2x zero": True, "r_ic >= 1.3x IK": False, "<= 1 fall in 16": False, "contact > IK": False,
+        "contact > zero": False,
     }  # fmt: skip
     assert rows[humans.label]["targets"] == {"no falls": True, "r_ic >= 1.5x zero": True, "contact > 0": False}
     assert rows[go2ar.label]["policy_over_zero"] == pytest.approx(2.4)
@@ -240,13 +245,15 @@ def test_the_report_holds_each_runs_numbers_and_the_targets_checked_from_them(tm
     assert (row["r_ic policy"], row["r_ic IK"], row["r_ic zero"]) == ("0.120", "0.100", "0.050")
     assert (row["x zero"], row["x IK"], row["falls"]) == ("2.40", "1.20", "2/16")
     assert row["targets met"] == "r_ic >= 2x zero"
-    assert row["gap m policy / IK (touch <)"] == "0.21 / 0.50 (< 0.10)"
-    assert row["targets missed"] == "r_ic >= 1.3x IK, <= 1 fall in 16, contact > IK"
+    assert row["gap m policy / IK (touch <)"] == "0.21 / 0.50 (< 0.01)"
+    assert (row["contact policy"], row["contact IK"], row["contact zero"]) == ("0.20", "0.20", "0.30")
+    assert row["targets missed"] == "r_ic >= 1.3x IK, <= 1 fall in 16, contact > IK, contact > zero"
     circling = dict(zip(head, [c.strip() for c in lines[CIRCLING.label].strip("|").split("|")]))
     assert circling["swept deg (demo)"] == f"{math.degrees(-7.0):.0f} ({math.degrees(-6.0):.0f})"
     assert circling["video"] == "[video](../out/circling-stretch-stretch/video.mp4)"
     assert circling["targets missed"] == "-"
     assert circling["gap m policy / IK (touch <)"] == "-"  # an evaluation from before the figure
+    assert circling["contact policy"].endswith(" (j)")  # and from before the surfaces decided contact
     assert lines["dancing:go2ar,go2ar"].startswith("| dancing:go2ar,go2ar | not run |")
     # the stills: the circling video's five frames, none for the broken video or the run without one
     assert f"![{CIRCLING.label}](showcase/{CIRCLING.name}.png)" in md
@@ -344,7 +351,8 @@ def test_the_main_job_needs_half_the_held_hands_and_the_sweep_within_30_percent(
 
 def test_contact_is_a_target_only_where_the_demonstration_has_contact():
     report = evaluation(1, contact=(None, None), demo_contact=(None, 0.0))
-    assert "contact > IK" not in showcase.entry_targets(Entry("sparring", ("go2ar", "go2ar")), report)
+    targets = showcase.entry_targets(Entry("sparring", ("go2ar", "go2ar")), report)
+    assert "contact > IK" not in targets and "contact > zero" not in targets
 
 
 def test_the_handshake_heights_are_reported_and_their_order_checked(tmp_path):
@@ -358,7 +366,7 @@ def test_the_handshake_heights_are_reported_and_their_order_checked(tmp_path):
     assert [p["policy"] for p in summary["handshake"]["pairs"]] == [0.45, 0.62, 0.81]
     assert summary["handshake"]["ordered"] is True
     md = (docs / "showcase.md").read_text()
-    assert "| go2ar+stretch | 0.62 | 0.72 | 1.05 |" in md and "stretch+stretch: **met**" in md
+    assert "| go2ar+stretch | 0.62 | 0.72 | - | 1.05 |" in md and "stretch+stretch: **met**" in md  # the idle pair never touches
     assert handshake_order({**heights, ("go2ar", "stretch"): 0.9}) is False
     assert handshake_order({**heights, ("go2ar", "stretch"): None}) is None
 
