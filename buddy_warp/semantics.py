@@ -52,11 +52,10 @@ import numpy as np
 
 from buddy_warp.errors import BuddyError
 from buddy_warp.quat import person_heading, yaw_of
-from buddy_warp.skeleton import END_EFFECTORS, JOINT_INDEX, NUM_JOINTS, REST_OFFSETS
+from buddy_warp.skeleton import END_EFFECTOR_JOINTS, END_EFFECTORS, JOINT_INDEX, NUM_JOINTS, REST_OFFSETS
 
 #: the SMPL rest size the contact radius is given at: its pelvis height (m)
 SMPL_LENGTH = float(REST_OFFSETS[0, 2])
-_END_EFFECTORS = np.array([JOINT_INDEX[e] for e in END_EFFECTORS])
 _HANDS = np.array([JOINT_INDEX["l_wrist"], JOINT_INDEX["r_wrist"]])
 _EE_HANDS = np.array([END_EFFECTORS.index("l_wrist"), END_EFFECTORS.index("r_wrist")])
 _PELVIS, _NECK = JOINT_INDEX["pelvis"], JOINT_INDEX["neck"]
@@ -221,7 +220,7 @@ def _end_effector_distances(motion: PairMotion) -> np.ndarray:
     if motion.end_effector_gap is not None:
         return motion.end_effector_gap
     v = motion.vertices
-    ee0, ee1 = v[:, 0, _END_EFFECTORS], v[:, 1, _END_EFFECTORS]
+    ee0, ee1 = v[:, 0, END_EFFECTOR_JOINTS], v[:, 1, END_EFFECTOR_JOINTS]
     return np.linalg.norm(ee0[:, :, None] - ee1[:, None], axis=-1)
 
 

@@ -23,6 +23,8 @@ BONES: np.ndarray = np.array([(PARENTS[j], j) for j in range(1, NUM_JOINTS)], dt
 
 #: Joints that end a chain (the paper's end effectors of the demonstrator).
 END_EFFECTORS: tuple[str, ...] = ("head", "l_wrist", "r_wrist", "l_foot", "r_foot")
+#: Their joint indices, in that order.
+END_EFFECTOR_JOINTS: np.ndarray = np.array([JOINT_INDEX[e] for e in END_EFFECTORS], dtype=np.int64)
 
 # Local offset of each joint from its parent in the rest pose (x forward, y left, z up), metres.
 REST_OFFSETS: np.ndarray = np.array(

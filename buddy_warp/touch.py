@@ -22,12 +22,11 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from buddy_warp.skeleton import END_EFFECTORS, JOINT_INDEX
+from buddy_warp.embodiments.correspondence import correspond
+from buddy_warp.skeleton import END_EFFECTOR_JOINTS, END_EFFECTORS
 
 #: the farthest surface distance measured exactly (m); farther pairs read this value
 MAX_GAP = 2.0
-
-_EE_JOINTS = np.array([JOINT_INDEX[e] for e in END_EFFECTORS])
 
 
 def _collision_geoms(model: mujoco.MjModel, body: int) -> list[int]:
@@ -71,8 +70,6 @@ class EndEffectorSurfaces:
     """
 
     def __init__(self, embodiments: Sequence, vertex_body: np.ndarray) -> None:
-        from buddy_warp.embodiments.correspondence import correspond
-
         vertex_body = np.asarray(vertex_body, dtype=np.int64)
         spec = mujoco.MjSpec()
         self._bodies: list[int] = []  # the recorded body each mocap body follows
@@ -80,7 +77,7 @@ class EndEffectorSurfaces:
         shapes: dict[tuple[int, str, int], int] = {}
         for a, embodiment in enumerate(embodiments):
             corr, model = correspond(embodiment), embodiment._compiled
-            for k, joint in enumerate(_EE_JOINTS):
+            for k, joint in enumerate(END_EFFECTOR_JOINTS):
                 body_name = corr.body[joint]
                 g = nearest_shape(model, body_name, corr.offset[joint])
                 key = (a, body_name, g)
