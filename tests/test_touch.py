@@ -93,3 +93,32 @@ def test_gaps_are_the_surface_distances_of_the_end_effector_shapes_on_random_pos
     assert (gaps < 0).any() and (gaps > 0.1).any()  # the poses cover overlapping and distant shapes
     # the two hands of a one-armed body are its one gripper
     np.testing.assert_array_equal(gaps[:, 1], gaps[:, 2])
+
+
+@pytest.mark.parametrize("name", ["go2ar", "stretch", "humanoid", "child"])
+def test_newton_body_frames_are_the_mjcf_frames_the_shapes_are_given_in(name):
+    """The shapes are placed by Newton's body transforms, their offsets taken from MuJoCo's compile
+    of the same MJCF: both must put every body at the same pose for random joint angles."""
+    import newton
+
+    embodiment = get_embodiment(name)
+    builder = newton.ModelBuilder()
+    embodiment.add_to_builder(builder)
+    model = builder.finalize(device="cpu")
+    rng = np.random.default_rng(7)
+    q = model.joint_q.numpy()
+    for i, joint in enumerate(embodiment.actuated_joints):
+        lo, hi = (joint.lower, joint.upper) if np.isfinite(joint.lower) else (-1.0, 1.0)
+        q[7 + i] = rng.uniform(lo, hi)
+    model.joint_q.assign(q)
+    state = model.state()
+    newton.eval_fk(model, model.joint_q, model.joint_qd, state)
+    body_q = state.body_q.numpy()
+    m = embodiment._compiled
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.concatenate([q[:3], q[[6, 3, 4, 5]], q[7:]])
+    mujoco.mj_kinematics(m, d)
+    for k, body in enumerate(embodiment.body_names):
+        b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
+        np.testing.assert_allclose(body_q[k, :3], d.xpos[b], atol=1e-5, err_msg=body)
+        np.testing.assert_allclose(_quat_matrix(body_q[k, 3:7]), d.xmat[b].reshape(3, 3), atol=1e-5, err_msg=body)
