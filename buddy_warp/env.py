@@ -9,7 +9,8 @@ correspondence, plus the root-height, tilt and torque regularisers.
 Episodes: each world starts at a random frame of the demonstration, both agents placed where their
 demonstrator's pelvis is (xy, scaled to the body's size), facing the demonstrator's heading
 (``buddy_warp.quat.person_heading``), in their neutral pose plus noise; two bodies that would start
-inside each other are moved apart along the line between them (``retarget.separate_pair``). An
+inside or against each other, arms included, are moved apart along the line between them
+(``retarget.separate_pair``). An
 episode ends by termination (an agent's root below its fall height, or a non-finite value in the
 world's state: that world is reset, never an exception) or by time-out (``episode_seconds`` or the
 rest of the clip, whichever is shorter; by default the rest of the clip). Done worlds are reset inside ``step``; the observation
@@ -405,9 +406,12 @@ class InteractionEnv:
         self.L_sim = torch.full((self.num_worlds,), L_sim, device=self.device)
         # resets place agent a at its demonstrator's pelvis scaled by L_a / L_human_a about the
         # world origin (as the IK baseline does), so a smaller body starts at the normalised spacing,
-        # unless the two footprints would overlap there
+        # unless the two would start inside or against each other there: the footprints would
+        # overlap, or an arm held out in the neutral pose (a go2ar's, forward at its partner's
+        # height) would reach the partner
         self.align_scale = tuple(body_scale(e, positions[:, a]) for a, e in enumerate(self.embodiments))
         self._footprints = tuple(self._tensor(e.neutral.footprint) for e in self.embodiments)
+        self._shapes = tuple((self._tensor(e.neutral.shape_outlines), self._tensor(e.neutral.shape_heights)) for e in self.embodiments)
         self.root_edge_stretch = self._stretch_root_edge(human_length / L_sim)
         self._future = self._tensor(self.future_frames, torch.int64)
 
@@ -589,11 +593,11 @@ class InteractionEnv:
         noise_scale = self.reset_noise if noise else ResetNoise(0.0, 0.0, 0.0)
         if joint_q is None:
             # each agent at its demonstrator's scaled pelvis and heading, the two then moved apart
-            # where their bodies would start inside each other
+            # where their bodies, arms included, would start inside or against each other
             xy = torch.stack([self.ref_positions[start, a, JOINT_INDEX["pelvis"], :2] * self.align_scale[a]
                               + self._uniform(1 + 3 * a, noise_scale.xy) for a in range(2)], 1)  # [W, 2, 2]
             yaw = torch.stack([self.ref_heading[start, a] + self._uniform(2 + 3 * a, noise_scale.yaw)[:, 0] for a in range(2)], 1)
-            xy = separate_pair(xy, yaw, self._footprints)
+            xy = separate_pair(xy, yaw, self._footprints, shapes=self._shapes)
         for a, slot in enumerate(self.slots):
             p = self._per_agent[a]
             c0, c1 = slot.coord_offset, slot.coord_offset + slot.coord_count

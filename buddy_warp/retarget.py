@@ -61,15 +61,44 @@ def standing_distance(
     reaches along ``u`` plus how far agent 1's reaches back. [...]"""
 
     def reach(a: int, direction: torch.Tensor) -> torch.Tensor:
-        c, s = torch.cos(yaw[..., a]), torch.sin(yaw[..., a])
-        local = torch.stack([c * direction[..., 0] + s * direction[..., 1], -s * direction[..., 0] + c * direction[..., 1]], -1)
+        local = _heading_frame(direction, yaw[..., a])
         return (local @ footprints[a].to(local).T).amax(-1)
 
     return reach(0, u) + reach(1, -u) + clearance
 
 
+def _heading_frame(direction: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    return torch.stack([c * direction[..., 0] + s * direction[..., 1], -s * direction[..., 0] + c * direction[..., 1]], -1)
+
+
+def clearing_distance(
+    u: torch.Tensor,
+    yaw: torch.Tensor,
+    shapes: tuple[tuple[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]],
+    clearance: float = CLEARANCE,
+) -> torch.Tensor:
+    """The closest two agents' roots can stand along ``u`` [..., 2] (agent 0 to agent 1), facing
+    ``yaw`` [..., 2], with no collision shape of one within ``clearance`` of one of the other.
+    ``shapes``: per agent (outlines [S, P, 2], heights [S, 2]): ``NeutralPose.shape_outlines`` and
+    ``shape_heights``, the pose the agents hold. Two shapes whose heights lie more than ``clearance``
+    apart pass over each other; any other two are parted along ``u``, which leaves a slab of
+    ``clearance`` between them. [...]"""
+    (outline0, height0), (outline1, height1) = shapes
+    reach0 = torch.einsum("...d,spd->...sp", _heading_frame(u, yaw[..., 0]), outline0.to(u)).amax(-1)  # [..., S0]
+    reach1 = torch.einsum("...d,spd->...sp", _heading_frame(-u, yaw[..., 1]), outline1.to(u)).amax(-1)  # [..., S1]
+    h0, h1 = height0.to(u), height1.to(u)
+    level = (h0[:, None, 0] < h1[None, :, 1] + clearance) & (h1[None, :, 0] < h0[:, None, 1] + clearance)  # [S0, S1]
+    need = reach0[..., :, None] + reach1[..., None, :] + clearance
+    return need.masked_fill(~level, -torch.inf).flatten(-2).amax(-1)
+
+
 def separate_pair(
-    xy: torch.Tensor, yaw: torch.Tensor, footprints: tuple[torch.Tensor, torch.Tensor], clearance: float = CLEARANCE
+    xy: torch.Tensor,
+    yaw: torch.Tensor,
+    footprints: tuple[torch.Tensor, torch.Tensor],
+    clearance: float = CLEARANCE,
+    shapes: tuple[tuple[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]] | None = None,
 ) -> torch.Tensor:
     """Root positions of two agents moved apart, each half the way, along the line between them,
     until they are ``standing_distance`` apart along it.
@@ -78,12 +107,16 @@ def separate_pair(
     partner (two go2ar face to face stand 0.2-0.5 m apart, for bodies 0.7 m long): the simulation
     would start them interpenetrating. ``xy`` [..., 2, 2] (agent, x y), ``yaw`` [..., 2]: the roots'
     headings. Pairs already that far apart are returned unchanged. Coincident roots separate along
-    agent 0's heading."""
+    agent 0's heading. With ``shapes`` (``clearing_distance``'s) the pair is also parted until no
+    shape of one, arms included, lies within ``clearance`` of the other's in the pose they hold."""
     d = xy[..., 1, :] - xy[..., 0, :]
     dist = torch.linalg.vector_norm(d, dim=-1)
     forward = torch.stack([torch.cos(yaw[..., 0]), torch.sin(yaw[..., 0])], -1)
     u = torch.where((dist > 1e-6)[..., None], d / dist.clamp_min(1e-6)[..., None], forward)
-    push = (standing_distance(u, yaw, footprints, clearance) - dist).clamp_min(0.0)
+    need = standing_distance(u, yaw, footprints, clearance)
+    if shapes is not None:
+        need = torch.maximum(need, clearing_distance(u, yaw, shapes, clearance))
+    push = (need - dist).clamp_min(0.0)
     return xy + torch.stack([-0.5 * push[..., None] * u, 0.5 * push[..., None] * u], -2)
 
 

@@ -116,14 +116,18 @@ def test_reset_scales_a_smaller_body_to_the_normalised_spacing(mixed_env):
 
 def test_a_go2ar_pair_starts_apart_where_the_scaled_spacing_would_put_it_inside_itself():
     """The facing adults stand 1.2 m apart: scaled to the go2ar's L, 0.36 m, for bodies whose trunks
-    reach 0.34 m ahead of their roots. The reset parts them to their footprints plus the clearance,
-    and the pair then stands still instead of being thrown apart by the overlap."""
+    reach 0.34 m ahead of their roots and whose arms, held forward at one height, reach farther. The
+    reset parts them until the grippers are the clearance apart, and the pair then stands still
+    instead of being thrown apart by the overlap. The reward's root edge asks for the spacing their
+    bodies can stand at, arms swung aside."""
     pair = InteractionEnv(("go2ar", "go2ar"), facing_pair_graph(), 2, "cpu", seed=0, config=SHORT)
     pair.reset_to(0)
     roots = [pair.body_q[:, s.root_body, :2].numpy().astype(np.float64) for s in pair.slots]
     front = pair.embodiments[0].neutral.footprint[:, 0].max()
+    reach = pair.embodiments[0].neutral.shape_outlines[..., 0].max()
+    assert reach > front + 0.15
     spacing = np.linalg.norm(roots[1] - roots[0], axis=-1)
-    np.testing.assert_allclose(spacing, 2 * front + CLEARANCE, atol=2e-3)
+    np.testing.assert_allclose(spacing, 2 * reach + CLEARANCE, atol=2e-3)
     middle = 0.5 * (roots[0] + roots[1])
     scaled_middle = 0.5 * 1.2 * np.array([pair.align_scale[1], 0.0])  # the scaled pelvises' midpoint
     np.testing.assert_allclose(middle, np.broadcast_to(scaled_middle, middle.shape), atol=2e-3)

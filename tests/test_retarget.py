@@ -7,6 +7,7 @@ the home-made solver's accuracy that Newton's IK replaced (docs/retarget.md).
 
 from __future__ import annotations
 
+import mujoco
 import newton
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from buddy_warp import baselines, skeleton
 from buddy_warp.clip import InteractionClip
 from buddy_warp.embodiments import EMBODIMENT_NAMES, ROOT_COORDS, correspond, get_embodiment
 from buddy_warp.errors import BuddyError
-from buddy_warp.retarget import CLEARANCE, body_scale, ik_retarget, separate_pair
+from buddy_warp.retarget import CLEARANCE, body_scale, clearing_distance, ik_retarget, separate_pair
 
 FRAMES = 40
 # The bar: the home-made solver's humanoid accuracy, rounded up (docs/retarget.md).
@@ -122,6 +123,86 @@ def test_separate_pair_parts_coincident_roots_along_the_first_agents_heading():
     yaw = torch.tensor([[np.pi / 2, 0.0]], dtype=torch.float64)
     out = separate_pair(torch.zeros(1, 2, 2, dtype=torch.float64), yaw, (square, square), clearance=0.0)
     np.testing.assert_allclose(out[0].numpy(), [[0.0, -0.2], [0.0, 0.2]], atol=1e-12)
+
+
+def test_clearing_distance_parts_every_pair_of_shapes_at_one_height_against_a_float64_reference():
+    """Random shapes (outlines and heights) of two agents: the roots' distance along u is the largest,
+    over the pairs of shapes whose heights come within the clearance, of how far one reaches along u
+    plus how far the other reaches back, plus the clearance; shapes at other heights are ignored."""
+    rng = np.random.default_rng(11)
+    outlines = (rng.normal(0, 0.3, (5, 7, 2)), rng.normal(0, 0.2, (4, 7, 2)))
+    bottoms = (rng.uniform(0, 1, 5), rng.uniform(0, 1, 4))
+    heights = tuple(np.stack([b, b + rng.uniform(0.02, 0.3, len(b))], -1) for b in bottoms)
+    n = 200
+    angle = rng.uniform(-np.pi, np.pi, n)
+    u = np.stack([np.cos(angle), np.sin(angle)], -1)
+    yaw = rng.uniform(-np.pi, np.pi, (n, 2))
+    shapes = tuple((torch.tensor(o), torch.tensor(h)) for o, h in zip(outlines, heights))
+    out = clearing_distance(torch.tensor(u), torch.tensor(yaw), shapes, clearance=0.05).numpy()
+    for i in range(n):
+        best = -np.inf
+        for s0 in range(5):
+            for s1 in range(4):
+                (lo0, hi0), (lo1, hi1) = heights[0][s0], heights[1][s1]
+                if lo0 >= hi1 + 0.05 or lo1 >= hi0 + 0.05:
+                    continue
+                reach0 = _world_projection(outlines[0][s0], yaw[i, 0], np.zeros(2), u[i]).max()
+                reach1 = _world_projection(outlines[1][s1], yaw[i, 1], np.zeros(2), -u[i]).max()
+                best = max(best, reach0 + reach1 + 0.05)
+        assert out[i] == pytest.approx(best, abs=1e-9)
+
+
+def _placed_geoms(embodiment, xy: np.ndarray, yaw: float) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+    """(type, size, position, rotation matrix) of every collision geom of ``embodiment`` in its neutral
+    pose with its root at ``xy`` facing ``yaw``, by MuJoCo's own kinematics of its MJCF."""
+    m = embodiment._compiled
+    d = mujoco.MjData(m)
+    q = np.array(embodiment.neutral_joint_q, dtype=np.float64)
+    q[:2] = xy
+    d.qpos[:] = np.concatenate([q[:3], [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)], q[7:]])
+    mujoco.mj_kinematics(m, d)
+    return [(int(m.geom_type[g]), m.geom_size[g].copy(), d.geom_xpos[g].copy(), d.geom_xmat[g].reshape(3, 3).copy())
+            for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g]]
+
+
+def _closest_surfaces(agents: list[list[tuple]]) -> float:
+    """The smallest signed distance between a geom of one agent and one of the other (mj_geomDistance)."""
+    spec = mujoco.MjSpec()
+    for geoms in agents:
+        for kind, size, pos, mat in geoms:
+            quat = np.empty(4)
+            mujoco.mju_mat2Quat(quat, mat.ravel())
+            spec.worldbody.add_geom(type=mujoco.mjtGeom(kind), size=size, pos=pos, quat=quat)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    n0 = len(agents[0])
+    return min(mujoco.mj_geomDistance(model, data, g0, g1, 2.0, None) for g0 in range(n0) for g1 in range(n0, model.ngeom))
+
+
+@pytest.mark.parametrize("names", [("go2ar", "go2ar"), ("go2ar", "stretch"), ("humanoid", "child")])
+def test_resets_part_a_pair_until_no_shape_arms_included_is_within_the_clearance(names):
+    """The independent check is MuJoCo's collision library on the agents' own MJCF: two agents face
+    to face too close for their bodies, parted with their shapes, leave no two surfaces nearer than
+    the clearance. Two go2ar parted by their footprints alone start gripper against gripper (their
+    arms are held forward at one height); a humanoid and a child, arms out to the sides, are parted
+    by their footprints only."""
+    embodiments = [get_embodiment(n) for n in names]
+    xy = torch.tensor([[[0.0, 0.0], [0.3, 0.0]]], dtype=torch.float64)
+    yaw = torch.tensor([[0.0, np.pi]], dtype=torch.float64)
+    footprints = tuple(torch.tensor(e.neutral.footprint) for e in embodiments)
+    shapes = tuple((torch.tensor(e.neutral.shape_outlines), torch.tensor(e.neutral.shape_heights)) for e in embodiments)
+    by_body = separate_pair(xy, yaw, footprints)[0].numpy()
+    parted = separate_pair(xy, yaw, footprints, shapes=shapes)[0].numpy()
+    gap = _closest_surfaces([_placed_geoms(e, parted[a], float(yaw[0, a])) for a, e in enumerate(embodiments)])
+    assert gap >= CLEARANCE - 1e-6
+    body_gap = _closest_surfaces([_placed_geoms(e, by_body[a], float(yaw[0, a])) for a, e in enumerate(embodiments)])
+    if names == ("go2ar", "go2ar"):
+        assert body_gap < 0.01  # the grippers touch
+        assert np.linalg.norm(parted[1] - parted[0]) > np.linalg.norm(by_body[1] - by_body[0]) + 0.3
+    if names == ("humanoid", "child"):
+        np.testing.assert_allclose(parted, by_body, atol=1e-12)
+        assert body_gap >= CLEARANCE - 1e-6
 
 
 def test_the_ik_baseline_keeps_a_go2ar_pair_out_of_each_other_and_leaves_a_human_pair_alone():

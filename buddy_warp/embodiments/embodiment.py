@@ -131,7 +131,10 @@ class NeutralPose:
     ``lowest``: bottom of the lowest one (m); ``mass``: total mass (kg); ``footprint``: [P, 2]
     points whose convex hull holds the outline seen from above of the collision shapes outside the
     body's arms (``Embodiment.arm_bodies``: what it can swing out of a partner's way), relative to
-    the root's xy, in its heading frame (x forward).
+    the root's xy, in its heading frame (x forward): how close the body can stand to another.
+    ``shape_outlines``: [S, P, 2] the same outline of each collision shape alone, arms included
+    (shapes with fewer points repeat their last), and ``shape_heights``: [S, 2] the bottom and top of
+    each (m): where the body in this pose may stand without touching another.
     """
 
     body_q: np.ndarray
@@ -140,6 +143,8 @@ class NeutralPose:
     lowest: float
     mass: float
     footprint: np.ndarray
+    shape_outlines: np.ndarray
+    shape_heights: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -482,19 +487,27 @@ def _measure_neutral(embodiment: Embodiment) -> NeutralPose:
     shape_type = model.shape_type.numpy()
     collide = (model.shape_flags.numpy() & int(newton.ShapeFlags.COLLIDE_SHAPES)) != 0
     low, high = math.inf, -math.inf
-    outline, root, arms = [], embodiment.body_index(embodiment.root_body), embodiment.arm_bodies
+    outline, shapes, heights = [], [], []
+    root, arms = embodiment.body_index(embodiment.root_body), embodiment.arm_bodies
     for s in np.flatnonzero(collide):
         b = body_q[shape_body[s]]
         p = b[:3] + quat_rotate(b[3:], shape_xf[s, :3])
         q = np.array(wp.quat(*b[3:]) * wp.quat(*shape_xf[s, 3:]))
         lo, hi = _shape_extent_z(int(shape_type[s]), shape_scale[s], np.concatenate([p, q]))
         low, high = min(low, lo), max(high, hi)
+        points = _shape_outline_xy(int(shape_type[s]), shape_scale[s], np.concatenate([p, q]))
+        if len(points):
+            shapes.append(points - body_q[root, :2])
+            heights.append((lo, hi))
         if embodiment.body_names[shape_body[s]] not in arms:
-            outline.append(_shape_outline_xy(int(shape_type[s]), shape_scale[s], np.concatenate([p, q])))
+            outline.append(points)
     vertices = {}
     for v in embodiment.vertices:
         b = body_q[embodiment.body_index(v.body)]
         vertices[v.name] = b[:3] + quat_rotate(b[3:], np.array(v.offset))
     # the neutral root is at the origin, unturned (``add_to_builder`` with no xform)
     footprint = np.concatenate(outline) - body_q[root, :2]
-    return NeutralPose(body_q, vertices, float(high), float(low), float(model.body_mass.numpy().sum()), footprint)
+    size = max(len(points) for points in shapes)
+    shape_outlines = np.stack([np.concatenate([points, np.repeat(points[-1:], size - len(points), 0)]) for points in shapes])
+    return NeutralPose(body_q, vertices, float(high), float(low), float(model.body_mass.numpy().sum()), footprint,
+                       shape_outlines, np.asarray(heights, dtype=np.float64))
