@@ -492,10 +492,10 @@ def _measure_neutral(embodiment: Embodiment) -> NeutralPose:
     for s in np.flatnonzero(collide):
         b = body_q[shape_body[s]]
         p = b[:3] + quat_rotate(b[3:], shape_xf[s, :3])
-        q = np.array(wp.quat(*b[3:]) * wp.quat(*shape_xf[s, 3:]))
-        lo, hi = _shape_extent_z(int(shape_type[s]), shape_scale[s], np.concatenate([p, q]))
+        xform = np.concatenate([p, np.array(wp.quat(*b[3:]) * wp.quat(*shape_xf[s, 3:]))])
+        lo, hi = _shape_extent_z(int(shape_type[s]), shape_scale[s], xform)
         low, high = min(low, lo), max(high, hi)
-        points = _shape_outline_xy(int(shape_type[s]), shape_scale[s], np.concatenate([p, q]))
+        points = _shape_outline_xy(int(shape_type[s]), shape_scale[s], xform)
         if len(points):
             shapes.append(points - body_q[root, :2])
             heights.append((lo, hi))
