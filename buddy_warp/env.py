@@ -70,7 +70,7 @@ from buddy_warp.errors import BuddyError
 from buddy_warp.gait import GAIT_COLUMNS, PHASE_DIM, GaitGenerator
 from buddy_warp.mujoco_c import PHYSICS
 from buddy_warp.quat import person_heading, quat_rotate, yaw_of, yaw_rotate
-from buddy_warp.retarget import body_scale, clearing_distance, human_morphology_length, separate_pair, standing_distance
+from buddy_warp.retarget import body_scale, human_morphology_length, separate_pair, standing_distance
 from buddy_warp.skeleton import JOINT_INDEX, NUM_JOINTS
 from buddy_warp.solver_buffers import BufferMonitor
 from buddy_warp.world import AgentSlot, PairWorld, build_world_batch, check_solver_options
@@ -417,20 +417,14 @@ class InteractionEnv:
 
     def _stretch_root_edge(self, ref_over_sim: float) -> torch.Tensor:
         """Lengthen the reference root edge, in place in ``ref_features``, where it is shorter than the
-        pair can stand in the pose it starts in (the reset's rule: ``retarget.standing_distance`` and
-        ``retarget.clearing_distance`` along it, the agents facing their demonstrators' headings, in
-        normalised units): a reward for a spacing the bodies cannot reach pays nothing for every other
-        edge (its d_l is summed with theirs), and one for a spacing they reach only with their arms
-        swung out of the way pays for holding the arms away from the partner (two go2ar, arms held
-        forward, then stand trunk to trunk and lift their grippers clear of each other's instead of
-        joining them). The edge keeps its direction, height and midpoint. Returns the factor applied
-        to its xy per frame [T] (1: as demonstrated). ``ref_over_sim``: L_ref / L_sim."""
+        pair can stand (``retarget.standing_distance`` along it, the agents facing their
+        demonstrators' headings, in normalised units): a reward for a spacing the bodies cannot reach
+        pays nothing for every other edge (its d_l is summed with theirs). The edge keeps its
+        direction, height and midpoint. Returns the factor applied to its xy per frame [T] (1: as
+        demonstrated). ``ref_over_sim``: L_ref / L_sim."""
         root_xy = self.ref_features[:, 0, :2]
         length = torch.linalg.vector_norm(root_xy, dim=-1).clamp_min(1e-6)
-        u = root_xy / length[:, None]
-        closest = torch.maximum(
-            standing_distance(u, self.ref_heading, self._footprints), clearing_distance(u, self.ref_heading, self._shapes)
-        )  # [T] m
+        closest = standing_distance(root_xy / length[:, None], self.ref_heading, self._footprints)  # [T] m
         stretch = (closest * ref_over_sim / length).clamp_min(1.0)
         self.ref_features[:, 0, :2] *= stretch[:, None]
         return stretch

@@ -118,8 +118,8 @@ def test_a_go2ar_pair_starts_apart_where_the_scaled_spacing_would_put_it_inside_
     """The facing adults stand 1.2 m apart: scaled to the go2ar's L, 0.36 m, for bodies whose trunks
     reach 0.34 m ahead of their roots and whose arms, held forward at one height, reach farther. The
     reset parts them until the grippers are the clearance apart, and the pair then stands still
-    instead of being thrown apart by the overlap. The reward's root edge asks for the spacing they
-    start at, where the grippers held forward nearly meet, not the closer one their trunks allow."""
+    instead of being thrown apart by the overlap. The reward's root edge asks for the spacing their
+    bodies can stand at, arms swung aside."""
     pair = InteractionEnv(("go2ar", "go2ar"), facing_pair_graph(), 2, "cpu", seed=0, config=SHORT)
     pair.reset_to(0)
     roots = [pair.body_q[:, s.root_body, :2].numpy().astype(np.float64) for s in pair.slots]
@@ -139,7 +139,7 @@ def test_a_go2ar_pair_starts_apart_where_the_scaled_spacing_would_put_it_inside_
     # its other features and every other edge stay as demonstrated
     L_ref, L_sim = float(pair.L_ref[0]), float(pair.L_sim[0])
     ref = pair.ref_features.numpy()
-    np.testing.assert_allclose(np.linalg.norm(ref[:, 0, :2], axis=-1) / L_ref, (2 * reach + CLEARANCE) / L_sim, rtol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(ref[:, 0, :2], axis=-1) / L_ref, (2 * front + CLEARANCE) / L_sim, rtol=1e-5)
     original = pair.eig.features
     np.testing.assert_array_equal(ref[:, 0, 2:], original[:, 0, 2:])
     np.testing.assert_array_equal(ref[:, 1:], original[:, 1:])
