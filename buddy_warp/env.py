@@ -419,7 +419,9 @@ class InteractionEnv:
         """Lengthen the reference root edge, in place in ``ref_features``, where it is shorter than the
         pair can stand (``retarget.standing_distance`` along it, the agents facing their
         demonstrators' headings, in normalised units): a reward for a spacing the bodies cannot reach
-        pays nothing for every other edge (its d_l is summed with theirs). The edge keeps its
+        pays nothing for every other edge (its d_l is summed with theirs). The footprints, not the
+        reset's spacing with the arms held out: that one would also pay the idle pair for standing
+        where it starts, a baseline the policy must first climb back above. The edge keeps its
         direction, height and midpoint. Returns the factor applied to its xy per frame [T] (1: as
         demonstrated). ``ref_over_sim``: L_ref / L_sim."""
         root_xy = self.ref_features[:, 0, :2]

@@ -139,14 +139,14 @@ class EpisodeRecorder:
 
 
 def whole_clip_motions(
-    folder: RunFolder, device: str, trajectories: list[np.ndarray], overrides: dict[str, Any]
+    folder: RunFolder, device: str, trajectories: list[np.ndarray], overrides: dict[str, Any], bodies: AgentBodies
 ) -> tuple[dict[str, PairMotion], dict[str, float | None]]:
     """Each controller played over the whole clip from frame 0 in one world (the run's env rebuilt
     with an episode longer than the clip, reset without noise; the IK baseline starts in its
     trajectories' first pose): name -> the agents' ``PairMotion`` at the clip's frames, and name ->
-    mean r_ic over the frames it was simulated."""
+    mean r_ic over the frames it was simulated. ``bodies``: the run's (one world's agents, the same
+    in any env of the run)."""
     _, env, policy, _ = folder.rebuild(1, device, EVALUATION_SEED, whole_clip=True, **overrides)
-    bodies = AgentBodies(env)
     policy_act, _ = policy_controller(env, policy)
     zero_act, zero_step = zero_controller(env)
     ik_act, ik_step = ik_controller(env, trajectories)
@@ -168,7 +168,7 @@ def whole_clip_motions(
 
 
 def semantic_report(
-    env: InteractionEnv, episodes: dict[str, list], whole_clip: dict[str, PairMotion], whole_clip_r_ic: dict
+    env: InteractionEnv, bodies: AgentBodies, episodes: dict[str, list], whole_clip: dict[str, PairMotion], whole_clip_r_ic: dict
 ) -> dict[str, Any]:
     """The ``"semantic"`` part of ``evaluation.json``: the whole-clip measures of each controller and
     of the demonstration against itself, and each controller's per-episode measures and means."""
@@ -176,7 +176,6 @@ def semantic_report(
     fps = env.eig.fps
     demo = demonstration_motion(env.eig.clip.positions, config)
     edges = graph_edges(env.eig.edge_index)
-    bodies = AgentBodies(env)
     clip = {DEMONSTRATION: interaction_measures(demo, demo, edges, fps, config)}
     for name, motion in whole_clip.items():
         clip[name] = {**interaction_measures(demo, motion, edges, fps, config), "r_ic_mean": whole_clip_r_ic[name]}
@@ -228,7 +227,8 @@ def evaluate_run(
             recorder = EpisodeRecorder(env, step)
             results[name] = evaluate_episodes(env, act, episodes, step=recorder)
             recorded[name] = recorder.episodes
-        whole_clip, whole_clip_r_ic = whole_clip_motions(folder, device, trajectories, overrides)
+        bodies = AgentBodies(env)
+        whole_clip, whole_clip_r_ic = whole_clip_motions(folder, device, trajectories, overrides, bodies)
     ratio = results["policy"]["r_ic_per_step"]
     report = {
         "run": str(folder.path),
@@ -245,7 +245,7 @@ def evaluate_run(
         "episode_length": {k: v["mean_episode_length"] for k, v in results.items()},
         "policy_over_zero_action": ratio / max(results["zero_action"]["r_ic_per_step"], 1e-9),
         "policy_over_ik_retarget": ratio / max(results["ik_retarget"]["r_ic_per_step"], 1e-9),
-        "semantic": semantic_report(env, recorded, whole_clip, whole_clip_r_ic),
+        "semantic": semantic_report(env, bodies, recorded, whole_clip, whole_clip_r_ic),
     }
     png = plot_learning_curves(folder.path / METRICS_NAME, folder.path / "learning_curves.png")
     report["learning_curves"] = str(png) if png else None
