@@ -706,3 +706,25 @@ def test_the_captured_step_makes_no_tensor_from_host_data(mixed_env):
     with FreshTensors() as mode:
         mixed_env.body_q[:, [0, 1]]
     assert len(mode.made) == 1
+
+
+def test_frozen_benchmark_leaves_the_policy_as_it_starts(tmp_path, capsys):
+    import json
+
+    from bench import frozen
+
+    env, policy, _ = frozen.build("handshake", ("stretch", "stretch"), 2, 0)
+    before = {k: v.clone() for k, v in policy.state_dict().items()}
+    rows = frozen.frozen_rollouts(env, policy, {}, "sampled", rollouts=2, steps=3)
+    assert [r["rollout"] for r in rows] == [1, 2]
+    assert all(0 <= r["episode_age"] <= 3 * r["rollout"] and 0 <= r["r_ic"] <= 1 and r["latent_error"] >= 0 for r in rows)
+    after = policy.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)
+
+    out = tmp_path / "frozen.json"
+    assert frozen.main(["--scene", "handshake", "--agents", "stretch,stretch", "--worlds", "2", "--rollouts", "1", "--json", str(out)]) == 0
+    payload = json.loads(out.read_text())
+    assert sorted(payload["modes"]) == ["mean", "sampled"] and all(len(v) == 1 for v in payload["modes"].values())
+    with pytest.raises(SystemExit) as stop:
+        frozen.main(["--scene", "tango"])
+    assert stop.value.code == 2 and "unknown scene 'tango'" in capsys.readouterr().err
