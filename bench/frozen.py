@@ -5,16 +5,21 @@
 Builds a transfer exactly as ``train.transfer`` starts one (the scene's EIG, the pretrained low
 levels, the high level fitted to their rest latents), then plays ``--rollouts`` rollouts of the
 runner's steps from the runner's start (every world reset, episodes staggered), without any PPO
-update or change to the observation statistics. Per rollout it prints the mean r_ic, the mean age of
-the worlds' episodes and the high level's mean squared distance from the rest latents, for the
-policy's sampled actions and for its mean action. Training r_ic that falls as the episodes grow,
-with the policy frozen, is what the rollouts measure, not what the updates do.
+update or change to the observation statistics. Per rollout it prints the mean r_ic, the reward's
+edge-length distance d_l, the mean age of the worlds' episodes, how far apart the roots and the
+hands are, and the high level's distance from the rest latents, for the policy's sampled actions
+and for its mean action. ``--std 'FL_*=0.05'`` first sets the action std
+of the matching columns (what exploration noise of that size does from the start). Training r_ic
+that falls as the episodes grow, with the policy frozen, is what the rollouts measure, not what the
+updates do.
 """
 
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import json
+import math
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -22,7 +27,7 @@ from pathlib import Path
 import torch
 
 from buddy_warp.atomic import write_text_atomic
-from buddy_warp.errors import report_errors
+from buddy_warp.errors import BuddyError, report_errors
 
 MODES = ("sampled", "mean")
 
@@ -59,20 +64,73 @@ def rest_targets(policy, agents: tuple[str, str]) -> dict:
     return rests
 
 
+def action_columns(env, a: int) -> list[str]:
+    """Names of agent a's action columns: its actuated joints, then its gait generator's columns."""
+    from buddy_warp.gait import GAIT_COLUMNS
+
+    names = [j.name for j in env.embodiments[a].actuated_joints]
+    return names + list(GAIT_COLUMNS) if env.gaits[a] is not None else names
+
+
+def parse_std(items: list[str]) -> dict[str, float]:
+    """``PATTERN=STD`` items -> {pattern: std}; a BuddyError names a malformed one."""
+    out = {}
+    for item in items:
+        pattern, _, value = item.partition("=")
+        try:
+            std = float(value)
+        except ValueError:
+            std = float("nan")
+        if not pattern or not (math.isfinite(std) and std > 0):
+            raise BuddyError(f"--std {item!r}: expected PATTERN=STD with a positive STD, e.g. 'FL_*=0.05'")
+        out[pattern] = std
+    return out
+
+
+@torch.no_grad()
+def set_action_std(env, policy, stds: dict[str, float]) -> list[str]:
+    """Set the policy's action std of every column whose name matches a pattern of ``stds``
+    (``fnmatch``, against ``action_columns``); returns the columns set, as ``morphology:column``."""
+    changed, matched = [], set()
+    for a, body in enumerate(env.embodiments):
+        low = policy.low_level_of(a)
+        for c, name in enumerate(action_columns(env, a)):
+            for pattern, std in stds.items():
+                if fnmatch.fnmatchcase(name, pattern):
+                    low.log_std[c] = math.log(std)
+                    matched.add(pattern)
+                    changed.append(f"{body.name}:{name}")
+    missing = sorted(set(stds) - matched)
+    if missing:
+        columns = ", ".join(sorted({n for a in range(len(env.embodiments)) for n in action_columns(env, a)}))
+        raise BuddyError(f"--std {missing[0]!r}: matches no action column (columns: {columns})")
+    return sorted(set(changed))
+
+
 @torch.no_grad()
 def frozen_rollouts(env, policy, rests: dict, mode: str, rollouts: int, steps: int | None = None, seed: int = 0) -> list[dict]:
-    """Per rollout of ``steps`` policy steps (the runner's, by default): mean r_ic, mean episode age
-    (steps) and the latents' mean squared distance from ``rests`` (latent 0 where none)."""
+    """Per rollout of ``steps`` policy steps (the runner's, by default): mean r_ic and edge-length
+    distance d_l (``kernels.rewards``), mean episode age (steps), the latents' mean squared
+    distance from ``rests`` (latent 0 where none), and the median distance (m) between the two
+    agents' roots and between their right-hand vertices (the gripper of a one-armed body) at the
+    rollout's start."""
     from buddy_warp.rl import PPOConfig
+    from buddy_warp.skeleton import JOINT_INDEX
+    from kernels.interaction_graph import embedded_graph_features_from_body_q
 
     steps = steps or PPOConfig().steps_per_iteration
+    pairs = [(JOINT_INDEX["pelvis"],) * 2, (JOINT_INDEX["r_wrist"],) * 2]
+    edges = torch.tensor([pairs] * env.num_worlds, dtype=torch.int32, device=env.device)
+    features = torch.zeros(env.num_worlds, len(pairs), 6, device=env.device)
     torch.manual_seed(seed)
     obs = env.reset()
     env.stagger_episodes()
     age = torch.zeros(env.num_worlds)
     rows = []
     for rollout in range(rollouts):
-        r_ic = latent_error = 0.0
+        r_ic = d_l = latent_error = 0.0
+        embedded_graph_features_from_body_q(env.state_0.body_q, env.vertex_body, env.vertex_offset, edges, out=features)
+        apart = torch.linalg.vector_norm(features[..., :3], dim=-1).median(dim=0).values.tolist()
         for _ in range(steps):
             actor_obs = torch.cat(obs["agent"], dim=-1)
             latents = policy.high_level_latents(actor_obs).split(policy.latent_dim, dim=-1)
@@ -85,10 +143,11 @@ def frozen_rollouts(env, policy, rests: dict, mode: str, rollouts: int, steps: i
             actions = mean + std * torch.randn_like(mean) if mode == "sampled" else mean
             obs, _, done, info = env.step([a.clamp(-1.0, 1.0) for a in policy.split_actions(actions)])
             r_ic += float(info["r_ic"].mean())
+            d_l += float(info["d_l"].mean())
             age += 1
             age[done] = 0
-        rows.append({"rollout": rollout + 1, "r_ic": r_ic / steps, "episode_age": float(age.mean()),
-                     "latent_error": latent_error / steps})
+        rows.append({"rollout": rollout + 1, "r_ic": r_ic / steps, "d_l": d_l / steps, "episode_age": float(age.mean()),
+                     "latent_error": latent_error / steps, "roots_m": apart[0], "hands_m": apart[1]})
     return rows
 
 
@@ -99,6 +158,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--worlds", type=int, default=256)
     p.add_argument("--rollouts", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--std", nargs="*", default=[], metavar="PATTERN=STD",
+                   help="set the action std of the columns matching PATTERN (joint or gait-column names, fnmatch)")
     p.add_argument("--json", default=None, help="write the rows to this file")
     return p.parse_args(argv)
 
@@ -112,18 +173,22 @@ def main(argv: list[str] | None = None) -> int:
     configure_output(False)
     agents = pipeline.parse_agents(args.agents, ("go2ar", "go2ar"))
     pipeline.check_budget(args.worlds, None, args.rollouts)
+    stds = parse_std(args.std)
     torch.set_num_threads(1)
-    payload = {"scene": args.scene, "agents": list(agents), "worlds": args.worlds, "modes": {}}
+    payload = {"scene": args.scene, "agents": list(agents), "worlds": args.worlds, "std": stds, "modes": {}}
     for mode in MODES:
         env, policy, lines = build(args.scene, agents, args.worlds, args.seed)
         payload["low_level"] = lines
+        payload["std_set"] = set_action_std(env, policy, stds)
         rows = frozen_rollouts(env, policy, rest_targets(policy, agents), mode, args.rollouts, seed=args.seed)
         payload["modes"][mode] = rows
     print(f"{args.scene}, {' + '.join(agents)}, {args.worlds} worlds, the policy frozen at its start")
-    print(f"{'rollout':>7} " + " ".join(f"{m + ' age':>11} {m + ' r_ic':>12} {m + ' latent err':>18}" for m in MODES))
+    columns = (("age", "episode_age", ".0f"), ("r_ic", "r_ic", ".4f"), ("d_l", "d_l", ".2f"), ("roots m", "roots_m", ".2f"),
+               ("hands m", "hands_m", ".2f"), ("latent err", "latent_error", ".4f"))
+    print(f"{'rollout':>7} " + " ".join(f"{m + ' ' + title:>{len(m) + 12}}" for m in MODES for title, _, _ in columns))
     for k in range(args.rollouts):
-        rows = [payload["modes"][m][k] for m in MODES]
-        print(f"{k + 1:>7} " + " ".join(f"{r['episode_age']:>11.0f} {r['r_ic']:>12.4f} {r['latent_error']:>18.4f}" for r in rows))
+        cells = [f"{payload['modes'][m][k][key]:>{len(m) + 12}{spec}}" for m in MODES for _, key, spec in columns]
+        print(f"{k + 1:>7} " + " ".join(cells))
     if args.json:
         write_text_atomic(Path(args.json), json.dumps(payload, indent=2) + "\n")
         print(f"wrote {args.json}", file=sys.stderr)

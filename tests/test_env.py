@@ -717,9 +717,19 @@ def test_frozen_benchmark_leaves_the_policy_as_it_starts(tmp_path, capsys):
     before = {k: v.clone() for k, v in policy.state_dict().items()}
     rows = frozen.frozen_rollouts(env, policy, {}, "sampled", rollouts=2, steps=3)
     assert [r["rollout"] for r in rows] == [1, 2]
-    assert all(0 <= r["episode_age"] <= 3 * r["rollout"] and 0 <= r["r_ic"] <= 1 and r["latent_error"] >= 0 for r in rows)
+    assert all(0 <= r["episode_age"] <= 3 * r["rollout"] and 0 <= r["r_ic"] <= 1 and r["d_l"] >= 0 and r["latent_error"] >= 0 for r in rows)
+    assert all(r["roots_m"] > 0.3 and r["hands_m"] > 0 for r in rows)
     after = policy.state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before)
+
+    first = frozen.action_columns(env, 0)[0]
+    assert frozen.set_action_std(env, policy, frozen.parse_std([f"{first}=0.05"])) == [f"stretch:{first}"]
+    assert policy.low_level_of(0).log_std[0].exp().item() == pytest.approx(0.05)
+    with pytest.raises(BuddyError, match="matches no action column"):
+        frozen.set_action_std(env, policy, {"no_such_joint*": 0.1})
+    for bad in ("x=0", "x=nan", "=0.1", "x"):
+        with pytest.raises(BuddyError, match="expected PATTERN=STD"):
+            frozen.parse_std([bad])
 
     out = tmp_path / "frozen.json"
     assert frozen.main(["--scene", "handshake", "--agents", "stretch,stretch", "--worlds", "2", "--rollouts", "1", "--json", str(out)]) == 0
