@@ -182,13 +182,13 @@ def main(argv: list[str] | None = None) -> int:
         payload["std_set"] = set_action_std(env, policy, stds)
         rows = frozen_rollouts(env, policy, rest_targets(policy, agents), mode, args.rollouts, seed=args.seed)
         payload["modes"][mode] = rows
-    print(f"{args.scene}, {' + '.join(agents)}, {args.worlds} worlds, the policy frozen at its start")
-    columns = (("age", "episode_age", ".0f"), ("r_ic", "r_ic", ".4f"), ("d_l", "d_l", ".2f"), ("roots m", "roots_m", ".2f"),
-               ("hands m", "hands_m", ".2f"), ("latent err", "latent_error", ".4f"))
-    print(f"{'rollout':>7} " + " ".join(f"{m + ' ' + title:>{len(m) + 12}}" for m in MODES for title, _, _ in columns))
-    for k in range(args.rollouts):
-        cells = [f"{payload['modes'][m][k][key]:>{len(m) + 12}{spec}}" for m in MODES for _, key, spec in columns]
-        print(f"{k + 1:>7} " + " ".join(cells))
+    columns = (("episode age", "episode_age", ".0f"), ("r_ic", "r_ic", ".4f"), ("d_l", "d_l", ".2f"),
+               ("roots m", "roots_m", ".2f"), ("hands m", "hands_m", ".2f"), ("latent err", "latent_error", ".4f"))
+    for mode in MODES:
+        print(f"\n{args.scene}, {' + '.join(agents)}, {args.worlds} worlds, the policy frozen at its start: {mode} actions")
+        print(f"{'rollout':>7} " + " ".join(f"{title:>11}" for title, _, _ in columns))
+        for row in payload["modes"][mode]:
+            print(f"{row['rollout']:>7} " + " ".join(f"{row[key]:>11{spec}}" for _, key, spec in columns))
     if args.json:
         write_text_atomic(Path(args.json), json.dumps(payload, indent=2) + "\n")
         print(f"wrote {args.json}", file=sys.stderr)
