@@ -107,6 +107,19 @@ def set_action_std(env, policy, stds: dict[str, float]) -> list[str]:
     return sorted(set(changed))
 
 
+def pair_distances(env) -> torch.Tensor:
+    """[W, 2]: each world's distance (m) between the two agents' root vertices and between their
+    right-hand vertices (a one-armed body's gripper), in the env's current state."""
+    from buddy_warp.skeleton import JOINT_INDEX
+    from kernels.interaction_graph import embedded_graph_features_from_body_q
+
+    pairs = [(JOINT_INDEX["pelvis"],) * 2, (JOINT_INDEX["r_wrist"],) * 2]
+    edges = torch.tensor([pairs] * env.num_worlds, dtype=torch.int32, device=env.device)
+    features = torch.zeros(env.num_worlds, len(pairs), 6, device=env.device)
+    embedded_graph_features_from_body_q(env.state_0.body_q, env.vertex_body, env.vertex_offset, edges, out=features)
+    return torch.linalg.vector_norm(features[..., :3], dim=-1)
+
+
 @torch.no_grad()
 def frozen_rollouts(env, policy, rests: dict, mode: str, rollouts: int, steps: int | None = None, seed: int = 0) -> list[dict]:
     """Per rollout of ``steps`` policy steps (the runner's, by default): mean r_ic and edge-length
@@ -115,13 +128,8 @@ def frozen_rollouts(env, policy, rests: dict, mode: str, rollouts: int, steps: i
     agents' roots and between their right-hand vertices (the gripper of a one-armed body) at the
     rollout's start."""
     from buddy_warp.rl import PPOConfig
-    from buddy_warp.skeleton import JOINT_INDEX
-    from kernels.interaction_graph import embedded_graph_features_from_body_q
 
     steps = steps or PPOConfig().steps_per_iteration
-    pairs = [(JOINT_INDEX["pelvis"],) * 2, (JOINT_INDEX["r_wrist"],) * 2]
-    edges = torch.tensor([pairs] * env.num_worlds, dtype=torch.int32, device=env.device)
-    features = torch.zeros(env.num_worlds, len(pairs), 6, device=env.device)
     torch.manual_seed(seed)
     obs = env.reset()
     env.stagger_episodes()
@@ -129,8 +137,7 @@ def frozen_rollouts(env, policy, rests: dict, mode: str, rollouts: int, steps: i
     rows = []
     for rollout in range(rollouts):
         r_ic = d_l = latent_error = 0.0
-        embedded_graph_features_from_body_q(env.state_0.body_q, env.vertex_body, env.vertex_offset, edges, out=features)
-        apart = torch.linalg.vector_norm(features[..., :3], dim=-1).median(dim=0).values.tolist()
+        apart = pair_distances(env).median(dim=0).values.tolist()
         for _ in range(steps):
             actor_obs = torch.cat(obs["agent"], dim=-1)
             latents = policy.high_level_latents(actor_obs).split(policy.latent_dim, dim=-1)

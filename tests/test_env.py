@@ -718,9 +718,13 @@ def test_frozen_benchmark_leaves_the_policy_as_it_starts(tmp_path, capsys):
     rows = frozen.frozen_rollouts(env, policy, {}, "sampled", rollouts=2, steps=3)
     assert [r["rollout"] for r in rows] == [1, 2]
     assert all(0 <= r["episode_age"] <= 3 * r["rollout"] and 0 <= r["r_ic"] <= 1 and r["d_l"] >= 0 and r["latent_error"] >= 0 for r in rows)
-    assert all(r["roots_m"] > 0.3 and r["hands_m"] > 0 for r in rows)
     after = policy.state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before)
+
+    vertices = ref_impl.vertex_positions(env.state_0.body_q.numpy(), env.vertex_body.numpy(), env.vertex_offset.numpy())
+    expected = [np.linalg.norm(vertices[:, 0, skeleton.JOINT_INDEX[j]] - vertices[:, 1, skeleton.JOINT_INDEX[j]], axis=-1)
+                for j in ("pelvis", "r_wrist")]
+    ref_impl.assert_close(frozen.pair_distances(env).numpy(), np.stack(expected, axis=1))
 
     first = frozen.action_columns(env, 0)[0]
     assert frozen.set_action_std(env, policy, frozen.parse_std([f"{first}=0.05"])) == [f"stretch:{first}"]
