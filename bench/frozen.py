@@ -64,14 +64,6 @@ def rest_targets(policy, agents: tuple[str, str]) -> dict:
     return rests
 
 
-def action_columns(env, a: int) -> list[str]:
-    """Names of agent a's action columns: its actuated joints, then its gait generator's columns."""
-    from buddy_warp.gait import GAIT_COLUMNS
-
-    names = [j.name for j in env.embodiments[a].actuated_joints]
-    return names + list(GAIT_COLUMNS) if env.gaits[a] is not None else names
-
-
 def parse_std(items: list[str]) -> dict[str, float]:
     """``PATTERN=STD`` items -> {pattern: std}; a BuddyError names a malformed one."""
     out = {}
@@ -90,11 +82,11 @@ def parse_std(items: list[str]) -> dict[str, float]:
 @torch.no_grad()
 def set_action_std(env, policy, stds: dict[str, float]) -> list[str]:
     """Set the policy's action std of every column whose name matches a pattern of ``stds``
-    (``fnmatch``, against ``action_columns``); returns the columns set, as ``morphology:column``."""
+    (``fnmatch``, against ``InteractionEnv.action_columns``); returns the columns set, as ``morphology:column``."""
     changed, matched = [], set()
     for a, body in enumerate(env.embodiments):
         low = policy.low_level_of(a)
-        for c, name in enumerate(action_columns(env, a)):
+        for c, name in enumerate(env.action_columns(a)):
             for pattern, std in stds.items():
                 if fnmatch.fnmatchcase(name, pattern):
                     low.log_std[c] = math.log(std)
@@ -102,7 +94,7 @@ def set_action_std(env, policy, stds: dict[str, float]) -> list[str]:
                     changed.append(f"{body.name}:{name}")
     missing = sorted(set(stds) - matched)
     if missing:
-        columns = ", ".join(sorted({n for a in range(len(env.embodiments)) for n in action_columns(env, a)}))
+        columns = ", ".join(sorted({n for a in range(len(env.embodiments)) for n in env.action_columns(a)}))
         raise BuddyError(f"--std {missing[0]!r}: matches no action column (columns: {columns})")
     return sorted(set(changed))
 

@@ -471,16 +471,20 @@ class InteractionEnv:
         k = self.eig.num_edges
         return self.proprioceptive_dim(a) + 8 + len(self.future_frames) * k * 6 + k * 6 + 1
 
+    def action_columns(self, a: int) -> list[str]:
+        """Names of agent a's action columns, in the policy's order: its actuated joints, then its gait
+        generator's columns (``gait.GAIT_COLUMNS``) where it has one."""
+        names = [j.name for j in self.embodiments[a].actuated_joints]
+        return names + list(GAIT_COLUMNS) if self.gaits[a] is not None else names
+
     def exploration_std(self, a: int) -> np.ndarray | None:
-        """[action_dims[a]] initial action std of agent a as its body declares it (its gait
-        generator's columns by their names, ``gait.GAIT_COLUMNS``, else at the body's default), or
-        None (the policy's default)."""
-        body, gait = self.embodiments[a], self.gaits[a]
-        stds = body.exploration_std_array
-        if stds is None or gait is None:
-            return stds
-        declared = body.exploration_std
-        return np.concatenate((stds, [declared.get(column, declared["default"]) for column in GAIT_COLUMNS]))
+        """[action_dims[a]] initial action std of agent a as its body declares it, column by column
+        (``action_columns``; a column it does not name at its ``default``), or None (the policy's
+        default)."""
+        declared = self.embodiments[a].exploration_std
+        if declared is None:
+            return None
+        return np.array([declared.get(column, declared["default"]) for column in self.action_columns(a)])
 
     # ------------------------------------------------------------------ views of the current state
 

@@ -726,7 +726,7 @@ def test_frozen_benchmark_leaves_the_policy_as_it_starts(tmp_path, capsys):
                 for j in ("pelvis", "r_wrist")]
     ref_impl.assert_close(frozen.pair_distances(env).numpy(), np.stack(expected, axis=1))
 
-    first = frozen.action_columns(env, 0)[0]
+    first = env.action_columns(0)[0]
     assert frozen.set_action_std(env, policy, frozen.parse_std([f"{first}=0.05"])) == [f"stretch:{first}"]
     assert policy.low_level_of(0).log_std[0].exp().item() == pytest.approx(0.05)
     with pytest.raises(BuddyError, match="matches no action column"):

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import replace
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -119,18 +118,24 @@ def test_gait_generator_is_an_env_option_off_by_default_that_round_trips_and_rej
         EnvConfig.from_dict({"gait_generator": "yes"})
 
 
+def _stand_in(body, gait) -> InteractionEnv:
+    """An env that holds one agent's body and gait generator and nothing else (no worlds built)."""
+    env = object.__new__(InteractionEnv)
+    env.embodiments, env.gaits = (body,), (gait,)
+    return env
+
+
 def test_a_declared_exploration_std_extends_to_the_gait_columns_by_name_or_at_the_bodys_default():
     body = replace(get_embodiment("go2ar"), exploration_std={"default": 0.2, "FL_calf": 0.1, "turn": 0.05})
     gen = GaitGenerator(body, 1 / 60)
-    fake = SimpleNamespace(embodiments=(body,), gaits=(gen,))
-    stds = InteractionEnv.exploration_std(fake, 0)
+    stds = _stand_in(body, gen).exploration_std(0)
     assert stds.shape == (body.action_dim + gen.dims,)
     np.testing.assert_array_equal(stds[body.action_dim :], [0.2, 0.05, 0.2, 0.2])  # swing, turn, lateral, lift
     np.testing.assert_array_equal(stds[: body.action_dim], body.exploration_std_array)
-    assert InteractionEnv.exploration_std(SimpleNamespace(embodiments=(replace(body, exploration_std=None),), gaits=(gen,)), 0) is None
+    assert _stand_in(replace(body, exploration_std=None), gen).exploration_std(0) is None
     # the go2ar's own: its legs and its generator's amplitudes narrow, its arm at the policy's default
     go2ar = get_embodiment("go2ar")
-    stds = InteractionEnv.exploration_std(SimpleNamespace(embodiments=(go2ar,), gaits=(gen,)), 0)
+    stds = _stand_in(go2ar, gen).exploration_std(0)
     legs = np.array([j.name.split("_")[0] in ("FL", "FR", "RL", "RR") for j in go2ar.actuated_joints])
     assert legs.sum() == 12
     np.testing.assert_array_equal(stds[: go2ar.action_dim][legs], 0.15)

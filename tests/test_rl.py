@@ -354,7 +354,11 @@ def test_pretrained_low_level_loads_into_the_transfer_hierarchy_and_the_encoder_
 
 
 def test_pretrained_none_trains_every_low_level_from_scratch_and_a_missing_file_is_one_clear_error(tmp_path, monkeypatch):
-    from buddy_warp.pipeline import load_pretrained_low_levels, pretrained_paths, shipped_pretrained_path
+    from buddy_warp.pipeline import (
+        load_pretrained_low_levels,
+        pretrained_paths,
+        shipped_pretrained_path,
+    )
     from buddy_warp.pretraining import save_low_level
     from buddy_warp.rl.modules import PrivilegedImitationPolicy
 
@@ -501,21 +505,38 @@ class _DistancesEnv:
         return {}, torch.zeros(len(self.info["d_l"])), torch.zeros(len(self.info["d_l"]), dtype=torch.bool), self.info
 
 
-def test_the_shaping_is_linear_in_the_distances_down_to_its_floor():
-    from buddy_warp.rl.shaping import OFFSET, ShapedInteractionReward
+def test_the_shaping_is_linear_in_the_distances_up_to_its_knee_and_never_flat_beyond():
+    from buddy_warp.rl.shaping import OFFSET, TAIL, ShapedInteractionReward
 
-    d_l, d_ed, d_cp = [0.5, 3.0, 6.0, 20.0], [0.0, 0.1, 0.5, 1.0], [0.2, 2.0, 3.0, 5.0]
+    knee = OFFSET - TAIL
+    rng = np.random.default_rng(3)
+    n = 64
+    d_l, d_ed, d_cp = 30 * rng.uniform(0, 1, n) ** 2, rng.uniform(0, 1, n), rng.uniform(0, 5, n)
     shaped = ShapedInteractionReward(_DistancesEnv(d_l, d_ed, d_cp), weight=0.1)
     _, reward, _, _ = shaped.step([])
     w = shaped.env.reward_weights
-    expected = [0.1 * max(0.0, OFFSET - (w.w_l * a + w.w_ed * b + w.w_cp * c)) for a, b, c in zip(d_l, d_ed, d_cp)]
+    log_main = w.w_l * d_l + w.w_ed * d_ed + w.w_cp * d_cp
+    assert (log_main < knee).any() and (log_main > knee + 4 * TAIL).any()
+    expected = [0.1 * ((OFFSET - x) if x <= knee else TAIL / (1.0 + (x - knee) / TAIL)) for x in log_main]
     np.testing.assert_allclose(reward.numpy(), expected, rtol=1e-6)
-    assert reward[-1] == 0 and (reward[:-1] > 0).all()
+    assert (reward > 0).all()
+    # strictly decreasing, its slope continuous at the knee and nowhere zero
+    x = torch.linspace(0.0, 60.0, 1201, dtype=torch.float64)
+    zeros = np.zeros(len(x))
+    _, along, _, _ = ShapedInteractionReward(_DistancesEnv(x.numpy(), zeros, zeros), weight=1.0).step([])
+    slope = torch.diff(along.double()) / torch.diff(w.w_l * x)
+    assert (slope < 0).all()
+    h = 1e-4
+    at = np.array([knee - 2 * h, knee - h, knee + h, knee + 2 * h]) / w.w_l
+    _, near, _, _ = ShapedInteractionReward(_DistancesEnv(at, np.zeros(4), np.zeros(4)), weight=1.0).step([])
+    left, right = (near[1] - near[0]) / h, (near[3] - near[2]) / h
+    assert float(left) == pytest.approx(-1.0, rel=1e-3) and float(right) == pytest.approx(-1.0, rel=1e-3)
 
 
 def test_a_go2ar_pair_standing_still_gets_a_shaping_gradient():
-    """Two go2ar on the handshake's shipped graph, under the zero action: the shaping is above its
-    floor in almost every step, so it ranks their motions where r_ic is nearly flat."""
+    """Two go2ar on the handshake's shipped graph, under the zero action: in almost every step the
+    shaping's slope is at least a quarter of its linear part's (log_main below its offset), so it ranks
+    their motions where r_ic is nearly flat."""
     import scenes
     from buddy_warp.embedding import graph_for_clip
     from buddy_warp.rl.shaping import OFFSET
