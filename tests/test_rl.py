@@ -354,11 +354,7 @@ def test_pretrained_low_level_loads_into_the_transfer_hierarchy_and_the_encoder_
 
 
 def test_pretrained_none_trains_every_low_level_from_scratch_and_a_missing_file_is_one_clear_error(tmp_path, monkeypatch):
-    from buddy_warp.pipeline import (
-        load_pretrained_low_levels,
-        pretrained_paths,
-        shipped_pretrained_path,
-    )
+    from buddy_warp.pipeline import load_pretrained_low_levels, pretrained_paths, shipped_pretrained_path
     from buddy_warp.pretraining import save_low_level
     from buddy_warp.rl.modules import PrivilegedImitationPolicy
 

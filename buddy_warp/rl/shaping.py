@@ -13,8 +13,8 @@ Near the reference it is linear, its slope the same wherever the pair is. Beyond
 tail``) it goes on with the value and slope it had there, its slope falling as the inverse square of
 the distance past the knee: it stays positive, so it never makes a step's reward negative (a negative
 per-step reward would teach a body that can fall to end its episodes), and it never goes flat. A term
-floored at 0 did go flat: a go2ar pair's training episodes drift to log_main 40-60 within 200 steps
-under the exploration noise, where a floored term gave no gradient (docs/results.md, "A shaping that
+floored at 0 did go flat: under the exploration noise a go2ar pair's episodes drift past log_main 40
+within 150 steps, where a floored term gave no gradient (docs/results.md, "A shaping that
 never goes flat"). Below the knee, near the reference, its values are the floored term's.
 """
 
